@@ -13,6 +13,7 @@
  * i itself in row i (the density sum needs the self term).
  */
 #include "pyphia.h"
+#include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -41,7 +42,9 @@ static const double SIGMA[3][3] = {
 static inline void shape_in(int kernel, int dim, double q, double *f, double *fp)
 {
     if (kernel == 0) {
-        const double t1 = q < 1.0 ? 1.0 - q : 0.0, t2 = 2.0 - q;
+        /* (1 - q)_+ as (u + |u|)/2, exact for finite u: GCC keeps any select on
+         * doubles a branch (strict IEEE), which left the pair loops scalar */
+        const double u = 1.0 - q, t1 = 0.5 * (u + fabs(u)), t2 = 2.0 - q;
         *f = 0.25 * t2 * t2 * t2 - t1 * t1 * t1;
         *fp = 3.0 * t1 * t1 - 0.75 * t2 * t2;
         return;
@@ -369,7 +372,9 @@ static PP_SPH_INLINE int64_t density_rows(const pp_sph_view *pv, const pp_sph_pa
             const double r = sqrt(r2s[t]), q = r * inv_h;
             shape_in(kernel, dim, q, &fs[t], &fps[t]);
             qs[t] = q;
-            irs[t] = 1.0 / (r + (double)(r == 0.0));   /* the self pair has v_ij.d = 0 */
+            /* 1/r (r + DBL_MIN is r for any r > 1e-290); the self pair (r = 0,
+             * v_ij.d = 0) gets 1/DBL_MIN, finite, without a test that would be a branch */
+            irs[t] = 1.0 / (r + DBL_MIN);
           }
           for (int t = 0; t < m; ++t) {
             rho += ms[t] * norm * fs[t];                                   /* W */
