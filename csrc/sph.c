@@ -98,11 +98,14 @@ static inline void kern(int kernel, int dim, double r, double h, double *w, doub
 /* dW/dr from 1/h (the pair loops take 1/h once per particle: no division per call) */
 static inline double kern_dwdr_inv(int kernel, int dim, double r, double inv_h)
 {
+    /* zero from q = 2 on by a factor 0 or 1, not a test: in the symmetric force loop
+     * q_i >= 2 > q_j comes and goes with the h contrast (shocks), where a branch is
+     * mispredicted (the shape polynomial is finite there) */
     double q = r * inv_h, f, fp;
-    if (q >= 2.0) return 0.0;
     shape_in(kernel, dim, q, &f, &fp);
     const double h2 = inv_h * inv_h;
-    return SIGMA[kernel][dim - 1] * (dim == 1 ? h2 : (dim == 2 ? h2 * inv_h : h2 * h2)) * fp;
+    return SIGMA[kernel][dim - 1] * (dim == 1 ? h2 : (dim == 2 ? h2 * inv_h : h2 * h2)) * fp
+           * (double)(q < 2.0);
 }
 
 static inline double kern_dwdr(int kernel, int dim, double r, double h)
@@ -598,7 +601,10 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                 ldt(rj, pv->s, dim, Sj);
                 cj = sqrt(cj * cj + 4.0 * G / (3.0 * rhoj));
             }
-            double vs = 0.5 * (ci + cj - beta * (w < 0.0 ? w : 0.0));
+            /* min(w, 0), exact, without a branch: approaching and receding pairs come
+             * in no pattern a predictor could follow */
+            const double wneg = 0.5 * (w - fabs(w));
+            double vs = 0.5 * (ci + cj - beta * wneg);
             if (vs > vsig_max) vsig_max = vs;
             if (contact) {
                 const double Zi = rhoi * ci, Zj = rhoj * cj;
@@ -683,10 +689,10 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                             acc[a] += mj * fn * (Ri[a][b] + Rj[a][b]) * e[b] * Fbar;
                 }
                 const double inv_rho_sum = 1.0 / (rhoi + rhoj);
-                if (w < 0.0) {
+                {   /* the viscosity acts for w < 0 only: Pi_ij = 0 through wneg */
                     const double alphaj = has_alpha ? ld(rj + pv->alpha) : pp->alpha_min;
                     const double vsig = ci + cj - beta * w;
-                    const double Pi_ij = -0.5 * (alphai + alphaj) * vsig * w * inv_rho_sum;
+                    const double Pi_ij = -0.5 * (alphai + alphaj) * vsig * wneg * inv_rho_sum;
                     for (int a = 0; a < dim; ++a) acc[a] -= mj * Pi_ij * Fbar * e[a];
                     du += 0.5 * mj * Pi_ij * w * Fbar;
                 }
