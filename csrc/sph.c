@@ -98,14 +98,15 @@ static inline void kern(int kernel, int dim, double r, double h, double *w, doub
 /* dW/dr from 1/h (the pair loops take 1/h once per particle: no division per call) */
 static inline double kern_dwdr_inv(int kernel, int dim, double r, double inv_h)
 {
-    /* zero from q = 2 on by a factor 0 or 1, not a test: in the symmetric force loop
-     * q_i >= 2 > q_j comes and goes with the h contrast (shocks), where a branch is
-     * mispredicted (the shape polynomial is finite there) */
+    /* zero from q = 2 on by a factor 1/2 + copysign(1/2, 2 - q), 1 or 0 (fp = 0 at
+     * q = 2), not a test: in the symmetric force loop q_i >= 2 > q_j comes and goes
+     * with the h contrast (shocks), where a branch is mispredicted (the shape
+     * polynomial is finite there; (double)(q < 2) also compiled to a branch) */
     double q = r * inv_h, f, fp;
     shape_in(kernel, dim, q, &f, &fp);
     const double h2 = inv_h * inv_h;
     return SIGMA[kernel][dim - 1] * (dim == 1 ? h2 : (dim == 2 ? h2 * inv_h : h2 * h2)) * fp
-           * (double)(q < 2.0);
+           * (0.5 + copysign(0.5, 2.0 - q));
 }
 
 static inline double kern_dwdr(int kernel, int dim, double r, double h)
