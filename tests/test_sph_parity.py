@@ -114,6 +114,30 @@ def test_symmetrize_parity_and_union():
         np.testing.assert_array_equal(ic[oc[i]:oc[i + 1]], np.flatnonzero(want[i]))
 
 
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("wide", [None, 2.0, 1e9])
+@pytest.mark.parametrize("backend", ["c", "numpy"])
+def test_symmetric_list_with_a_few_wide_points(dim, wide, backend):
+    """The symmetric list of a blast-like set (a few points with 4-9 times the others'
+    radius) is the brute-force one whichever route builds it: the capped cell search
+    with direct rows for the wide points (wide=2), one symmetric search (wide=1e9) or
+    the default's choice; aliens (rows >= n_own) are columns only."""
+    from pyphia_lite.methods.sph import symmetric_list
+
+    rng = np.random.default_rng(7)
+    n, n_own = 1500, 1300
+    x = rng.random((n, dim))
+    r = np.full(n, 0.06 if dim == 2 else 0.12)
+    wide_pts = rng.choice(n, 12, replace=False)        # own and alien ones
+    r[wide_pts] *= rng.uniform(4.0, 9.0, 12)
+    off, idx = symmetric_list(x, r, n_own, wide=wide, backend=backend)
+    assert len(off) == n_own + 1
+    d = np.sqrt(((x[:n_own, None, :] - x[None, :, :]) ** 2).sum(-1))
+    want = d < np.maximum(r[:n_own, None], r[None, :])
+    for i in range(n_own):
+        np.testing.assert_array_equal(idx[off[i]:off[i + 1]], np.flatnonzero(want[i]))
+
 @pytest.mark.parametrize("backend", ["c", "numpy"])
 @pytest.mark.parametrize("dim,boundary", [(1, "wall"), (2, "wall"), (2, "periodic"),
                                           (3, "periodic")])

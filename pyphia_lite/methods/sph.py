@@ -930,23 +930,28 @@ class _GhostMap:
         self.c_shift = ffi.cast("double *", ffi.from_buffer(shift)) if len(src) else ffi.NULL
 
 
-def symmetric_list(x, R, n_own, *, wide=2.0, few=0.05, backend="c", manager=None):
+def symmetric_list(x, R, n_own, *, wide=None, few=0.05, backend="c", manager=None):
     r"""Rows ``[0, n_own)`` of the symmetric list: j in row i when
     :math:`|x_i - x_j| < \max(R_i, R_j)`, self included, rows ascending.
 
     A cell search costs as much as its largest radius allows (cells are at least
-    ``max R`` wide).  When a few points (at most a fraction ``few``) have
-    :math:`R_i > \text{wide}\cdot\text{median}(R)` (the hot, rarefied centre of a
-    blast), the cell search runs
-    with the radii capped there, the rows of those points are found by direct
-    distances, and the gather list so assembled is symmetrised
-    (:func:`symmetrize`); otherwise it is one call of
-    :func:`pyphia_lite.neighbors.neighbor_list` with ``rule="symmetric"``.
+    ``max R`` wide, the candidates grow as :math:`(\max R/R)^d`).  When a few points
+    (at most a fraction ``few``) have :math:`R_i > \text{wide}\cdot\text{median}(R)`
+    (the hot, rarefied centre of a blast), the cell search runs with the radii capped
+    there, the rows of those points are found by direct distances, and the gather list
+    so assembled is symmetrised (:func:`symmetrize`); otherwise it is one call of
+    :func:`pyphia_lite.neighbors.neighbor_list` with ``rule="symmetric"``.  Both give
+    the same list.  ``wide`` defaults to :math:`40^{1/d}` (6.3 in 2D, 3.4 in 3D), about
+    where the capped route starts to pay on this machine (0.1 % of 1e4-1e5 random
+    points with radii 3-20 times the others'; below it the direct distances and the
+    symmetrisation cost more than the wider cells).
     """
     from pyphia_lite.neighbors import neighbor_list
 
     if len(R) == 0 or n_own == 0:
         return np.zeros(n_own + 1, np.int64), np.zeros(0, np.int32)
+    if wide is None:
+        wide = 40.0 ** (1.0 / x.shape[1])
     cap = wide * float(np.median(R))
     big = np.flatnonzero(R > cap)
     if len(big) == 0 or len(big) > few * len(R):
@@ -955,20 +960,22 @@ def symmetric_list(x, R, n_own, *, wide=2.0, few=0.05, backend="c", manager=None
         return nl.offsets, nl.indices
     gl = neighbor_list(x, np.minimum(R, cap), include_self=True, backend=backend,
                        manager=manager)
-    counts = np.diff(gl.offsets)
-    rows = np.repeat(np.arange(len(R)), counts)
-    keep = R[rows] <= cap
-    ii, jj = [rows[keep]], [gl.indices[keep].astype(np.int64)]
+    # the rows of the big points replaced by their direct-distance rows (ascending, as
+    # the search's rows are), the others kept as they are: segments between big rows
+    off, idx = gl.offsets, gl.indices
+    counts = np.diff(off)
+    pieces, start = [], 0
     for chunk in np.array_split(big, max(1, len(big) * len(R) // 4_000_000 + 1)):
         d2 = ((x[chunk, None, :] - x[None, :, :]) ** 2).sum(axis=-1)
-        bi, bj = np.nonzero(d2 < (R[chunk] ** 2)[:, None])
-        ii.append(chunk[bi])
-        jj.append(bj)
-    ii, jj = np.concatenate(ii), np.concatenate(jj)
-    order = np.lexsort((jj, ii))
+        for b, inside in zip(chunk, d2 < (R[chunk] ** 2)[:, None]):
+            row = np.flatnonzero(inside).astype(np.int32)
+            pieces += [idx[off[start]:off[b]], row]
+            counts[b] = len(row)
+            start = b + 1
+    pieces.append(idx[off[start]:])
     offsets = np.zeros(len(R) + 1, np.int64)
-    np.cumsum(np.bincount(ii, minlength=len(R)), out=offsets[1:])
-    return symmetrize(offsets, jj[order].astype(np.int32), n_own, backend=backend)
+    np.cumsum(counts, out=offsets[1:])
+    return symmetrize(offsets, np.concatenate(pieces), n_own, backend=backend)
 
 
 def _symmetrize_c(offsets, indices, n_all, n_own):
