@@ -5,15 +5,19 @@ Runs (2D, gamma = 5/3, E = 1, rho = 1, t = 0.1; the three radius measures of
 
 1. the measures on particles placed on the exact profile (their bias);
 2. SPH (grad-h default and ``gradh=False``) and the Euler FVM over n = 50 .. 200 per side;
-3. the FVM started from the exact self-similar state at half the final radius;
+3. the FVM and SPH started from the exact self-similar state at half the final radius;
 4. SPH variants at 64^2: viscosity, switch, kernel, eta, formulation, deposit, lattice
    (square, hexagonal, rings, jittered, a relaxed glass), cfl, grad-h, conductivity;
 5. the virial decomposition of the moment: d^2 I/dt^2 = 2 sum m v^2 + 2 sum m x.a, split
    into 4 E_kin + 2 d (gamma - 1) E_int and the rest (viscous pressure), against the
-   self-similar 4 E_kin + 2 d (gamma - 1) E_int = 3.022.
+   self-similar 4 E_kin + 2 d (gamma - 1) E_int = 3.022;
+6. at 100^2: conductivity (Price 2008, alpha_u = 1), a wider deposit and an odd lattice
+   (a particle at the centre).
+Every SPH row also gives the energy found ahead of the shock (r > 1.08 R_ss, above the
+ambient) and the share of it within 15 degrees of the lattice diagonals (the jets).
 
 Writes ``benchmarks/results/sph_sedov.md``.  ``--quick``: n <= 64 and few variants (a
-minute); the full run took 19 min on one core of this machine.
+minute); the full run took 9 min on one core of this machine.
 Run: ``.venv/bin/python benchmarks/sph_sedov.py [--quick]``.
 """
 
@@ -105,9 +109,55 @@ def run_sph(n, virial=False, **kw):
              initial_moment=sim.initial_moment,
              wall=time.perf_counter() - t0, drift=abs(tot["energy"] - e0) / e0,
              kinetic=tot["kinetic"] / tot["energy"], noise=velocity_noise(sim) / tot["energy"])
+    d["ahead"], d["ahead_diagonal"] = energy_ahead(sim)
+    d["ahead"] /= tot["energy"]
     if virial:
         d["virial"] = np.array(vir)
     return d
+
+
+def energy_ahead(sim, beyond=1.08, p_ambient=1e-5):
+    """Energy (kinetic + internal above the ambient gas's) of the particles beyond
+    ``beyond`` R_ss, and the share of it within 15 degrees of the lattice diagonals."""
+    d = sim.particles.data
+    x, y, m = d["coords"]["x"], d["coords"]["y"], d["mass"]["value"]
+    e = m * (0.5 * (d["velocity"]["x"] ** 2 + d["velocity"]["y"] ** 2)
+             + d["energy"]["value"] - p_ambient / (GAMMA - 1.0))  # rho_0 = 1
+    out = np.hypot(x, y) > beyond * EXACT.shock_radius(sim.time)
+    ang = np.degrees(np.arctan2(np.abs(y), np.abs(x)))
+    diag = out & (np.abs(ang - 45.0) < 15.0)
+    total = float(e[out].sum())
+    return total, float(e[diag].sum()) / total if total > 0 else 0.0
+
+
+def sph_exact_start(n, frac):
+    """SPH from the self-similar state at R = ``frac`` R(0.1) to t = 0.1: the lattice
+    mapped radially so that M(<r) is exact (as ``measure_bias``), velocities and
+    p / rho from the exact profile, internal energies scaled so that E = 1."""
+    t0 = T_END * frac**2
+    sim = build_sph(n)
+    d = sim.particles.data
+    x0, y0 = d["coords"]["x"].copy(), d["coords"]["y"].copy()
+    r0 = np.hypot(x0, y0)
+    r = EXACT.swept_radius(r0, t0)
+    scale = np.where(r0 > 0, r / np.maximum(r0, 1e-300), 0.0)
+    d["coords"]["x"], d["coords"]["y"] = x0 * scale, y0 * scale
+    rho, u, p = EXACT.profile(r, t0)
+    ur = np.where(r0 > 0, u / np.maximum(r0, 1e-300), 0.0)
+    d["velocity"]["x"], d["velocity"]["y"] = ur * x0, ur * y0
+    d["energy"]["value"] = np.maximum(p, 1e-5) / ((GAMMA - 1.0) * np.maximum(rho, 1e-3))
+    m = d["mass"]["value"]
+    ek = 0.5 * (m * (d["velocity"]["x"] ** 2 + d["velocity"]["y"] ** 2)).sum()
+    d["energy"]["value"] *= (1.0 - ek) / (m * d["energy"]["value"]).sum()
+    sim.time = t0
+    sim.positions_changed()
+    sim.refresh_aliens("particles")
+    sim.compute_density()
+    start = sedov_diagnostics(sim)
+    sim.run(snapshots=1)
+    d = sedov_diagnostics(sim)
+    d["ahead"], d["ahead_diagonal"] = energy_ahead(sim)
+    return start, d
 
 
 def velocity_noise(sim):
@@ -196,6 +246,20 @@ def pct(x):
     return f"{100 * x:+.2f} %"
 
 
+def ahead(a):
+    if a["ahead"] < 5e-4:  # (the share of next to nothing says nothing)
+        return f"{100 * a['ahead']:.2f} %"
+    return f"{100 * a['ahead']:.1f} % ({100 * a['ahead_diagonal']:.0f} %)"
+
+
+def variant_row(n, kw):
+    a = run_sph(n, **kw)
+    return (f"| {kw or 'default'}{'' if n % 2 == 0 else f' (n = {n})'} | {a['n_particles']} | "
+            f"{pct(a['radius_error'])} | {pct(a['mass_radius_error'])} | "
+            f"{pct(a['moment_radius_error'])} | {a['peak_density']:.2f} | {a['kinetic']:.4f} | "
+            f"{a['noise']:.4f} | {a['drift']:.1e} | {ahead(a)} |")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="n <= 64, few variants")
@@ -217,21 +281,30 @@ def main(argv=None):
               f"{pct(b['moment_radius_error'])} |", ""]
 
     lines += ["## 2. Convergence with n (particles or cells per side)", "",
-              "| n | SPH fit | SPH mass | SPH moment | SPH peak | SPH drift | no-grad-h fit | "
-              "no-grad-h mass | no-grad-h moment | FVM mass | FVM moment |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| n | SPH fit | SPH mass | SPH moment | SPH peak | SPH drift | SPH E ahead "
+              "(diagonals) | no-grad-h fit | no-grad-h mass | no-grad-h moment | FVM mass | "
+              "FVM moment |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for n in sizes:
         a, g, f = run_sph(n), run_sph(n, gradh=False), fvm_measures(n)
         lines.append(f"| {n} | {pct(a['radius_error'])} | {pct(a['mass_radius_error'])} | "
                      f"{pct(a['moment_radius_error'])} | {a['peak_density']:.2f} | "
-                     f"{a['drift']:.1e} | {pct(g['radius_error'])} | "
+                     f"{a['drift']:.1e} | {ahead(a)} | {pct(g['radius_error'])} | "
                      f"{pct(g['mass_radius_error'])} | {pct(g['moment_radius_error'])} | "
                      f"{pct(f['mass'])} | {pct(f['moment'])} |")
         print(lines[-1], flush=True)
     n_fvm = 64 if args.quick else 100
     f = fvm_measures(n_fvm, exact_start=0.5)
-    lines += ["", f"## 3. FVM from the exact state at R = 0.5 R(0.1), {n_fvm}^2 cells", "",
-              f"mass deficit {pct(f['mass'])}, moment {pct(f['moment'])} at t = 0.1.", ""]
+    s0, s1 = sph_exact_start(n_fvm, 0.5)
+    lines += ["", f"## 3. From the exact state at R = 0.5 R(0.1), {n_fvm}^2 cells or "
+              "particles", "",
+              f"FVM at t = 0.1: mass deficit {pct(f['mass'])}, moment {pct(f['moment'])}.", "",
+              f"SPH at the start: fit {pct(s0['radius_error'])}, mass "
+              f"{pct(s0['mass_radius_error'])}, moment {pct(s0['moment_radius_error'])}; at "
+              f"t = 0.1: fit {pct(s1['radius_error'])}, mass {pct(s1['mass_radius_error'])}, "
+              f"moment {pct(s1['moment_radius_error'])}; energy beyond 1.08 R_ss {ahead(s1)} "
+              "(in brackets: the share of it within 15 degrees of the diagonals).", ""]
+    print(lines[-2], flush=True)
 
     variants = [{}, {"alpha_min": 1.0, "alpha_max": 0.0}, {"gradh": False},
                 {"kernel": "wendland_c2"}] if args.quick else [
@@ -245,15 +318,10 @@ def main(argv=None):
     lines += ["## 4. Variants at 64^2 (default: cubic, grad-h, alpha 0.1..1, beta 2, "
               "square lattice, deposit 0.5, cfl 0.15)", "",
               "| variant | particles | fit | mass | moment | peak | E_kin/E | noise/E | "
-              "drift |", "|---|---|---|---|---|---|---|---|---|"]
+              "drift | E ahead (diagonals) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for kw in variants:
-        a = run_sph(64, **kw)
-        lines.append(f"| {kw or 'default'} | {a['n_particles']} | {pct(a['radius_error'])} | "
-                     f"{pct(a['mass_radius_error'])} | {pct(a['moment_radius_error'])} | "
-                     f"{a['peak_density']:.2f} | {a['kinetic']:.4f} | {a['noise']:.4f} | "
-                     f"{a['drift']:.1e} |")
+        lines.append(variant_row(64, kw))
         print(lines[-1], flush=True)
-
     lines += ["", "## 5. Virial decomposition of the moment, 64^2", "",
               "d^2I/dt^2 = 4E_kin + 2 sum m x.a; with grad-h the pressure part of sum m x.a "
               "is exactly 2(gamma-1)E_int. Ratios to the self-similar value:", "",
@@ -274,6 +342,14 @@ def main(argv=None):
         lines.append(f"| {kw or 'default'} | {d_i / ref:.4f} | {twice(full) / ref:.4f} | "
                      f"{twice(ideal) / ref:.4f} |")
         print(lines[-1], flush=True)
+    n6 = 64 if args.quick else 100
+    lines += ["", f"## 6. At {n6}^2", "", "| variant | particles | fit | mass | moment | peak | "
+              "E_kin/E | noise/E | drift | E ahead (diagonals) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for nn, kw in ((n6, {}), (n6, {"alpha_u": 1.0}), (n6, {"deposit": 2.0}), (n6 - 1, {})):
+        lines.append(variant_row(nn, kw))
+        print(lines[-1], flush=True)
+
     lines += ["", f"Load average at the end {os.getloadavg()[0]:.2f}.", ""]
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "sph_sedov.md").write_text("\n".join(lines))
