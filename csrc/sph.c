@@ -543,6 +543,104 @@ void pp_sph_gradients(const pp_sph_view *pv, const pp_sph_params *pp, const int6
  * and the Jaumann rate (Gray et al. 2001, eq. 8)
  *   dS/dt = 2 G (eps_dot - tr(eps_dot)/3 I) + S W^T + W S,  W = (grad v - grad v^T)/2.
  * vsig_i = max_j (c_i + c_j - beta min(w, 0))/2, used by the time step. */
+/* Pi_ij of the Monaghan (1997) viscosity, zero for receding pairs through wneg =
+ * min(w, 0) (no branch), and the conductivity's signal speed sqrt(|P_i - P_j|/rhobar)
+ * (Price 2008); the gas stages and the solid loop below share them. */
+static inline double visc_pi(double alpha_sum, double ci, double cj, double beta, double w,
+                             double wneg, double inv_rho_sum)
+{
+    const double vsig = ci + cj - beta * w;
+    return -0.5 * alpha_sum * vsig * wneg * inv_rho_sum;
+}
+
+static inline double cond_vsig(double Pi, double Pj, double inv_rho_sum)
+{
+    return sqrt(2.0 * fabs(Pi - Pj) * inv_rho_sum);
+}
+
+/* The gas pairs of one chunk of row i (formulation 0, no strength) in three stages:
+ * the neighbour fields are gathered into short arrays, every pair term is computed
+ * over them in loops GCC vectorises (the square root and the four divisions of a pair
+ * were the bound of the one-pass loop), and the terms are added in list order -- the
+ * same operations in the same order as one pass, so the same sums bit for bit. */
+typedef struct {
+    double x[3], v[3], h, inv_h, rho, P, c, u, alpha, omega, inv_rho2;
+} pp_gas_i;
+
+static PP_SPH_INLINE void gas_chunk(const pp_sph_view *pv, const pp_sph_params *pp,
+                                    const int32_t *sel, int m, const int dim,
+                                    const int kernel, const int gradh, const int conduct,
+                                    const pp_gas_i *gi, double *acc, double *du,
+                                    double *vsig_max)
+{
+    /* gradh and conduct (alpha_u > 0) are constants of each instance: a test of them in
+     * the pair loop, around a division, kept it scalar (a division may trap, so GCC
+     * does not evaluate both arms) */
+    const int has_omega = pv->omega >= 0, has_alpha = pv->alpha >= 0;
+    const double alpha_u = pp->alpha_u, beta = pp->beta;
+    double dx[3][PP_SPH_CHUNK], dv[3][PP_SPH_CHUNK], hj[PP_SPH_CHUNK], mj[PP_SPH_CHUNK];
+    double rhoj[PP_SPH_CHUNK], Pj[PP_SPH_CHUNK], cj[PP_SPH_CHUNK], omj[PP_SPH_CHUNK];
+    double alj[PP_SPH_CHUNK], uj[PP_SPH_CHUNK];
+    for (int t = 0; t < m; ++t) {   /* gather */
+        const char *rj = REC(pv, sel[t]);
+        double xj[3], vj[3];
+        ldv(rj, pv->x, dim, xj);
+        ldv(rj, pv->v, dim, vj);
+        for (int a = 0; a < dim; ++a) {
+            dx[a][t] = gi->x[a] - xj[a];
+            dv[a][t] = gi->v[a] - vj[a];
+        }
+        hj[t] = ld(rj + pv->h);
+        mj[t] = ld(rj + pv->m);
+        rhoj[t] = ld(rj + pv->rho);
+        Pj[t] = ld(rj + pv->p);
+        cj[t] = ld(rj + pv->c);
+        omj[t] = has_omega ? ld(rj + pv->omega) : 1.0;
+        alj[t] = has_alpha ? ld(rj + pv->alpha) : pp->alpha_min;
+        uj[t] = conduct ? ld(rj + pv->u) : 0.0;
+    }
+    /* the pair terms: e = (x_i - x_j)/r, the two pressure-force terms along e, the
+     * viscous one, the three energy terms and the signal speed */
+    double ea[3][PP_SPH_CHUNK], fpe[PP_SPH_CHUNK], fve[PP_SPH_CHUNK];
+    double d1[PP_SPH_CHUNK], d2[PP_SPH_CHUNK], d3[PP_SPH_CHUNK], vs[PP_SPH_CHUNK];
+    const double Pi = gi->P, ci = gi->c, rhoi = gi->rho;
+    for (int t = 0; t < m; ++t) {
+        double r2 = 0.0;
+        for (int a = 0; a < dim; ++a) r2 += dx[a][t] * dx[a][t];
+        const double r = sqrt(r2), inv_r = 1.0 / r;
+        double w = 0.0;
+        for (int a = 0; a < dim; ++a) {
+            ea[a][t] = dx[a][t] * inv_r;
+            w += dv[a][t] * ea[a][t];
+        }
+        const double Fi = kern_dwdr_inv(kernel, dim, r, gi->inv_h);
+        const double Fj = kern_dwdr_inv(kernel, dim, r, 1.0 / hj[t]);
+        const double Fbar = 0.5 * (Fi + Fj);
+        const double wneg = 0.5 * (w - fabs(w));
+        vs[t] = 0.5 * (ci + cj[t] - beta * wneg);
+        const double ai = (gradh ? Fi / gi->omega : Fbar) * gi->inv_rho2;
+        const double aj = gradh ? Fj / (omj[t] * rhoj[t] * rhoj[t])
+                                : Fbar / (rhoj[t] * rhoj[t]);
+        fpe[t] = mj[t] * (Pi * ai + Pj[t] * aj);
+        d1[t] = mj[t] * Pi * ai * w;
+        const double inv_rho_sum = 1.0 / (rhoi + rhoj[t]);
+        const double Pi_ij = visc_pi(gi->alpha + alj[t], ci, cj[t], beta, w, wneg,
+                                     inv_rho_sum);
+        fve[t] = mj[t] * Pi_ij * Fbar;
+        d2[t] = 0.5 * mj[t] * Pi_ij * w * Fbar;
+        d3[t] = conduct ? mj[t] * alpha_u * cond_vsig(Pi, Pj[t], inv_rho_sum)
+                            * (gi->u - uj[t]) * Fbar * inv_rho_sum : 0.0;
+    }
+    for (int t = 0; t < m; ++t) {   /* the sums, in list order */
+        if (vs[t] > *vsig_max) *vsig_max = vs[t];
+        for (int a = 0; a < dim; ++a) acc[a] -= fpe[t] * ea[a][t];
+        *du += d1[t];
+        for (int a = 0; a < dim; ++a) acc[a] -= fve[t] * ea[a][t];
+        *du += d2[t];
+        if (conduct) *du += d3[t];
+    }
+}
+
 /* force_rows is instantiated per (dim, kernel, gas or solid): the gas loop carries
  * none of the solid branches. */
 static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params *pp,
@@ -573,6 +671,10 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
         }
         double acc[3] = {0.0, 0.0, 0.0}, du = 0.0, vsig_max = ci, gv[3][3] = {{0.0}};
         const int corrected = solid && pv->gc >= 0;
+        pp_gas_i gi;   /* what the gas stages read of i */
+        for (int a = 0; a < 3; ++a) { gi.x[a] = xi[a]; gi.v[a] = vi[a]; }
+        gi.h = hi; gi.inv_h = inv_hi; gi.rho = rhoi; gi.P = Pi; gi.c = ci; gi.u = ui;
+        gi.alpha = alphai; gi.omega = omi; gi.inv_rho2 = inv_rhoi2;
         double Mi[3][3];
         if (corrected) ldm(ri, pv->gc, dim, Mi);
         /* the pairs within the support, 0 < r < 2 max(h_i, h_j), chunk by chunk */
@@ -581,6 +683,14 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                                                                  : offsets[i + 1];
           int32_t sel[PP_SPH_CHUNK];
           const int m = select_within(pv, indices, k0, k1, end_k, xi, hi, dim, 1, sel);
+          if (!solid && !contact) {
+#define PP_GAS(G, C) gas_chunk(pv, pp, sel, m, dim, kernel, G, C, &gi, acc, &du, &vsig_max)
+              if (gradh) { if (alpha_u > 0.0) PP_GAS(1, 1); else PP_GAS(1, 0); }
+              else if (alpha_u > 0.0) PP_GAS(0, 1);
+              else PP_GAS(0, 0);
+#undef PP_GAS
+              continue;
+          }
           for (int t = 0; t < m; ++t) {
             const char *rj = REC(pv, sel[t]);
             double xj[3], vj[3], e[3] = {0.0, 0.0, 0.0}, vij[3] = {0.0, 0.0, 0.0}, r2 = 0.0;
@@ -673,12 +783,8 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                     for (int a = 0; a < dim; ++a)
                         for (int b = 0; b < dim; ++b)
                             gv[a][b] -= mj / rhoj * vij[a] * Fbar * e[b];
-                } else {
-                    const double fp = mj * (Pi * ai + Pj * aj);
-                    for (int a = 0; a < dim; ++a) acc[a] -= fp * e[a];
-                    du += mj * Pi * ai * w;
                 }
-                if (solid && pp->art_eps > 0.0) {
+                if (pp->art_eps > 0.0) {
                     double Rj[3][3];
                     art_stress_2d(Sj[0][0] - Pj, Sj[1][1] - Pj, Sj[0][1], rhoj, pp->art_eps,
                                   Rj);
@@ -692,14 +798,14 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                 const double inv_rho_sum = 1.0 / (rhoi + rhoj);
                 {   /* the viscosity acts for w < 0 only: Pi_ij = 0 through wneg */
                     const double alphaj = has_alpha ? ld(rj + pv->alpha) : pp->alpha_min;
-                    const double vsig = ci + cj - beta * w;
-                    const double Pi_ij = -0.5 * (alphai + alphaj) * vsig * wneg * inv_rho_sum;
+                    const double Pi_ij = visc_pi(alphai + alphaj, ci, cj, beta, w, wneg,
+                                                 inv_rho_sum);
                     for (int a = 0; a < dim; ++a) acc[a] -= mj * Pi_ij * Fbar * e[a];
                     du += 0.5 * mj * Pi_ij * w * Fbar;
                 }
                 if (alpha_u > 0.0) {
                     const double uj = ld(rj + pv->u);
-                    const double vu = sqrt(2.0 * fabs(Pi - Pj) * inv_rho_sum);
+                    const double vu = cond_vsig(Pi, Pj, inv_rho_sum);
                     du += mj * alpha_u * vu * (ui - uj) * Fbar * inv_rho_sum;
                 }
             }
