@@ -32,6 +32,33 @@ def test_sod_800_l1():
     assert l1 <= 3.5e-3, l1
 
 
+
+def test_strong_planar_shock_lands_where_the_exact_solver_puts_it():
+    """Two cold streams (u = +-1, p = 1e-6: Mach ~ 800) collide at x0: a strong planar
+    shock of the Sedov kind, without its divergence. The post-shock density is the exact
+    solver's (4 for gamma = 5/3) and the front sits within one pre-shock spacing of the
+    exact shock (measured: 0.48 spacings ahead at the half-jump crossing, which a kernel
+    of the larger pre-shock h puts ahead; plateau 4.002, peak 4.016)."""
+    from pyphia_lite.exact.riemann import RiemannSolution
+
+    n, gamma, t = 800, 5.0 / 3.0, 0.3
+    left, right = (1.0, 1.0, 1e-6), (1.0, -1.0, 1e-6)
+    sim = scenes.create("riemann", n=n, gamma=gamma, left=left, right=right, t_end=t)
+    sim.run(snapshots=1)
+    ex = RiemannSolution(left, right, gamma, 0.5)
+    rho_star, x_shock = ex.rho_star_right, 0.5 + max(ex.wave_speeds()) * t
+    d = sim.particles.data
+    o = np.argsort(d["coords"]["x"])
+    x, rho = d["coords"]["x"][o], d["density"]["value"][o]
+    plateau = np.median(rho[(x > 0.5 + 0.2 * (x_shock - 0.5)) & (x < 0.5 + 0.8 * (x_shock - 0.5))])
+    assert abs(plateau / rho_star - 1.0) < 5e-3, (plateau, rho_star)
+    assert rho.max() < 1.02 * rho_star, rho.max()
+    half = 0.5 * (1.0 + rho_star)
+    k = np.flatnonzero((x > 0.5) & (rho >= half))[-1]
+    x_half = x[k] + (half - rho[k]) / (rho[k + 1] - rho[k]) * (x[k + 1] - x[k])
+    assert abs(x_half - x_shock) * n < 1.0, ((x_half - x_shock) * n, x_half, x_shock)
+    assert abs(sim.totals()["momentum_x"]) < 1e-14
+
 def test_sod_plain_kdk_and_corrector_agree():
     """The riemann default (plain KDK) against the corrected scheme on Sod, 400 particles:
     both keep the total energy of the closed tube (walls) to a few 1e-6, the corrector
