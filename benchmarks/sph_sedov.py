@@ -37,6 +37,7 @@ from pyphia_lite.scenes.sph_scenes import (
     ring_particles,
     sedov_blast,
     sedov_diagnostics,
+    sedov_self_similar_state,
 )
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -131,28 +132,10 @@ def energy_ahead(sim, beyond=1.08, p_ambient=1e-5):
 
 
 def sph_exact_start(n, frac):
-    """SPH from the self-similar state at R = ``frac`` R(0.1) to t = 0.1: the lattice
-    mapped radially so that M(<r) is exact (as ``measure_bias``), velocities and
-    p / rho from the exact profile, internal energies scaled so that E = 1."""
-    t0 = T_END * frac**2
+    """SPH from the self-similar state at R = ``frac`` R(0.1) to t = 0.1
+    (``sph_scenes.sedov_self_similar_state`` with the exact flow, E = 1)."""
     sim = build_sph(n)
-    d = sim.particles.data
-    x0, y0 = d["coords"]["x"].copy(), d["coords"]["y"].copy()
-    r0 = np.hypot(x0, y0)
-    r = EXACT.swept_radius(r0, t0)
-    scale = np.where(r0 > 0, r / np.maximum(r0, 1e-300), 0.0)
-    d["coords"]["x"], d["coords"]["y"] = x0 * scale, y0 * scale
-    rho, u, p = EXACT.profile(r, t0)
-    ur = np.where(r0 > 0, u / np.maximum(r0, 1e-300), 0.0)
-    d["velocity"]["x"], d["velocity"]["y"] = ur * x0, ur * y0
-    d["energy"]["value"] = np.maximum(p, 1e-5) / ((GAMMA - 1.0) * np.maximum(rho, 1e-3))
-    m = d["mass"]["value"]
-    ek = 0.5 * (m * (d["velocity"]["x"] ** 2 + d["velocity"]["y"] ** 2)).sum()
-    d["energy"]["value"] *= (1.0 - ek) / (m * d["energy"]["value"]).sum()
-    sim.time = t0
-    sim.positions_changed()
-    sim.refresh_aliens("particles")
-    sim.compute_density()
+    sedov_self_similar_state(sim, T_END * frac**2, flow=True)
     start = sedov_diagnostics(sim)
     sim.run(snapshots=1)
     d = sedov_diagnostics(sim)
@@ -230,15 +213,7 @@ def fvm_measures(n, exact_start=None):
 def measure_bias(n):
     """The measures on particles carrying the exact profile (as the unit test)."""
     sim = scenes.create("sedov", n=n)
-    d = sim.particles.data
-    r0 = np.hypot(d["coords"]["x"], d["coords"]["y"])
-    scale = np.where(r0 > 0, EXACT.swept_radius(r0, T_END) / np.maximum(r0, 1e-300), 0.0)
-    d["coords"]["x"] *= scale
-    d["coords"]["y"] *= scale
-    sim.time = T_END
-    sim.positions_changed()
-    sim.refresh_aliens("particles")
-    sim.compute_density()
+    sedov_self_similar_state(sim, T_END)
     return sedov_diagnostics(sim)
 
 

@@ -564,7 +564,7 @@ static inline double cond_vsig(double Pi, double Pj, double inv_rho_sum)
  * were the bound of the one-pass loop), and the terms are added in list order -- the
  * same operations in the same order as one pass, so the same sums bit for bit. */
 typedef struct {
-    double x[3], v[3], h, inv_h, rho, P, c, u, alpha, omega, inv_rho2;
+    double x[3], v[3], inv_h, rho, P, c, u, alpha, omega, inv_rho2;
 } pp_gas_i;
 
 static PP_SPH_INLINE void gas_chunk(const pp_sph_view *pv, const pp_sph_params *pp,
@@ -673,7 +673,7 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
         const int corrected = solid && pv->gc >= 0;
         pp_gas_i gi;   /* what the gas stages read of i */
         for (int a = 0; a < 3; ++a) { gi.x[a] = xi[a]; gi.v[a] = vi[a]; }
-        gi.h = hi; gi.inv_h = inv_hi; gi.rho = rhoi; gi.P = Pi; gi.c = ci; gi.u = ui;
+        gi.inv_h = inv_hi; gi.rho = rhoi; gi.P = Pi; gi.c = ci; gi.u = ui;
         gi.alpha = alphai; gi.omega = omi; gi.inv_rho2 = inv_rhoi2;
         double Mi[3][3];
         if (corrected) ldm(ri, pv->gc, dim, Mi);
@@ -784,7 +784,7 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                         for (int b = 0; b < dim; ++b)
                             gv[a][b] -= mj / rhoj * vij[a] * Fbar * e[b];
                 }
-                if (pp->art_eps > 0.0) {
+                if (solid && pp->art_eps > 0.0) {
                     double Rj[3][3];
                     art_stress_2d(Sj[0][0] - Pj, Sj[1][1] - Pj, Sj[0][1], rhoj, pp->art_eps,
                                   Rj);

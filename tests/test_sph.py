@@ -3,15 +3,11 @@ errors, the scene contract."""
 
 import numpy as np
 import pytest
+from test_sph_parity import random_particles  # tests/ is on pythonpath
 
 from pyphia_lite import scenes
 from pyphia_lite.errors import DivergenceError, InputError
 from pyphia_lite.methods.sph import SPH, Boundary, SPHParameters
-
-try:  # tests/ as a plain folder of test modules, or as a package
-    from test_sph_parity import random_particles
-except ImportError:  # pragma: no cover - depends on the layout of tests/
-    from tests.test_sph_parity import random_particles
 
 
 def sod_l1(sim, left=(1.0, 0.0, 1.0), right=(0.125, 0.0, 0.1), gamma=1.4, x0=0.5):

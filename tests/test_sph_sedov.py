@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from pyphia_lite import scenes
-from pyphia_lite.scenes.sph_scenes import sedov_diagnostics
+from pyphia_lite.scenes.sph_scenes import sedov_diagnostics, sedov_self_similar_state
 
 
 def run_sedov(n, **kw):
@@ -39,19 +39,8 @@ def test_radius_measures_are_unbiased_on_the_exact_profile():
     particles that carry the exact profile: the 100^2 lattice mapped radially so that
     the mass inside each particle's radius is the exact M(<r) at t = 0.1, densities by the
     SPH summation.  (So the SPH run's excess is in its flow, not in the measures.)"""
-    from pyphia_lite.exact.sedov import SedovSolution
-
     sim = scenes.create("sedov", n=100)
-    ss, t = SedovSolution(5.0 / 3.0, 2), 0.1
-    d = sim.particles.data
-    r0 = np.hypot(d["coords"]["x"], d["coords"]["y"])
-    scale = np.where(r0 > 0, ss.swept_radius(r0, t) / np.maximum(r0, 1e-300), 0.0)
-    d["coords"]["x"] *= scale
-    d["coords"]["y"] *= scale
-    sim.time = t
-    sim.positions_changed()
-    sim.refresh_aliens("particles")
-    sim.compute_density()
+    sedov_self_similar_state(sim, 0.1)
     diag = sedov_diagnostics(sim)
     assert abs(diag["radius_error"]) < 1e-3, diag
     assert abs(diag["mass_radius_error"]) < 1e-3, diag
@@ -83,7 +72,8 @@ def test_sedov_2d_10k_particles_peak_energy_momentum(sedov_10k):
                    "(test above); the Euler FVM at 100^2 cells is ahead by as much (moment "
                    "+1.39 %); the SPH moment radius is still +1.10 % at 200^2; no kernel, "
                    "viscosity, lattice, deposit or cfl setting brings the three measures "
-                   "under 1 % robustly (README, 'Sedov radius', benchmarks/sph_sedov.py)")
+                   "under 1 % robustly (grad-h off does at 100^2, not at 140^2 or 200^2; README, "
+                   "'Sedov radius', benchmarks/sph_sedov.py)")
 def test_sedov_2d_10k_particles_shock_radius(sedov_10k):
     """Issue 4: shock radius within 1 % of the self-similar one, by each of the three
     measures of sedov_diagnostics (strict xfail: passes only when all three do)."""

@@ -166,6 +166,43 @@ def sedov_blast(x, mass, spacing, params, eos, *, energy=1.0, rho=1.0, p_ambient
     return sim
 
 
+
+def sedov_self_similar_state(sim, t, *, flow=False, p_floor=1e-5):
+    r"""Put the particles of a ``sedov`` run (on their start lattice) on the self-similar
+    state at time ``t``: each particle moved radially from r0 to
+    ``SedovSolution.swept_radius(r0, t)``, so that the mass within every radius is the
+    exact :math:`M(<r)`; with ``flow``, also the exact velocity and :math:`p/((\gamma-1)
+    \rho)` (p at least ``p_floor``), internal energies scaled so that the total is the
+    blast energy.  Densities by summation; ``sim.time = t``.  The unbiasedness test of the
+    radius measures and ``benchmarks/sph_sedov.py`` (runs from the exact state) use it."""
+    from pyphia_lite.exact.sedov import SedovSolution
+
+    p = sim.parameters
+    d = sim.particles.data
+    names = d.dtype["coords"].names
+    ss = SedovSolution(p.get("gamma", 5.0 / 3.0), len(names), energy=p.get("energy", 1.0),
+                       rho0=p.get("rho", 1.0))
+    x0 = np.stack([d["coords"][a] for a in names], axis=1)
+    r0 = np.sqrt((x0 * x0).sum(axis=1))
+    r = ss.swept_radius(r0, t)
+    scale = np.where(r0 > 0, r / np.maximum(r0, 1e-300), 0.0)
+    for k, a in enumerate(names):
+        d["coords"][a] = x0[:, k] * scale
+    if flow:
+        rho, u, pr = ss.profile(r, t)
+        ur = np.where(r0 > 0, u / np.maximum(r0, 1e-300), 0.0)
+        for k, a in enumerate(names):
+            d["velocity"][a] = ur * x0[:, k]
+        d["energy"]["value"] = np.maximum(pr, p_floor) / ((ss.gamma - 1.0)
+                                                          * np.maximum(rho, 1e-3))
+        m = d["mass"]["value"]
+        ek = 0.5 * (m * sum(d["velocity"][a] ** 2 for a in names)).sum()
+        d["energy"]["value"] *= (ss.energy - ek) / (m * d["energy"]["value"]).sum()
+    sim.time = t
+    sim.positions_changed()
+    sim.refresh_aliens("particles")
+    sim.compute_density()
+
 def _kernel_stencil(kernel, dim, m=20):
     """Offsets (units of h) and weights of a Cartesian quadrature of W over its support."""
     k = get_kernel(kernel)
