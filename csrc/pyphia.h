@@ -203,6 +203,9 @@ typedef struct {
     double art_eps, art_n, art_dx;
     double h_tol;
     int correct_gradient;
+    int two_shock;              /* contact: two-shock (1) or acoustic (0) impedances */
+    int riemann_iters;          /* contact, two-shock: Newton steps after the start */
+    double shock_s, shock_q;    /* contact: Z = rho (s D + sqrt(q^2 D^2 + c^2)) */
     int eos_fused;
     int eos_kind;
     double eos_par[4];

@@ -476,6 +476,62 @@ static void art_stress_2d(double sxx, double syy, double sxy, double rho, double
     R[0][1] = R[1][0] = c * s * (r1 - r2);
 }
 
+/* One side of a pairwise Riemann problem at compression D (> 0: shock): the pressure
+ * P + rho D (s D + sqrt(q^2 D^2 + c^2)) behind the wave and its derivative in D; for
+ * D <= 0 the acoustic P + rho c D, slope rho c. */
+static inline double riemann_side(double P, double rho, double c, double s, double q,
+                                  double D, double *dp)
+{
+    if (D <= 0.0) {
+        *dp = rho * c;
+        return P + rho * c * D;
+    }
+    const double R = sqrt(q * q * D * D + c * c);
+    *dp = rho * (2.0 * s * D + R + q * q * D * D / R);
+    return P + rho * D * (s * D + R);
+}
+
+/* P*, U* of the pair's Riemann problem (left state i, right state j along the axis
+ * from i to j) in X = U* - (U_L + U_R)/2, delta = (U_L - U_R)/2, so that the pair seen
+ * from j gives exactly -X.  Acoustic (two_shock = 0): the root of the linear sides,
+ * U* = (Z_L U_L + Z_R U_R + P_L - P_R)/(Z_L + Z_R), Z = rho c.  Two-shock: the sides
+ * P + rho c D + rho A D^2 (A = s + q, Dukowicz 1985, JCP 61, 119), whose root is a
+ * quadratic's on the interval where f(U) = p_L - p_R changes sign, then riemann_iters
+ * Newton steps on riemann_side; P* is the mean of the two sides. */
+static inline void pair_riemann(const pp_sph_params *pp, double PL, double PR, double UL,
+                                double UR, double rhoL, double rhoR, double cL, double cR,
+                                double *Ps, double *Us)
+{
+    const double ZL = rhoL * cL, ZR = rhoR * cR;
+    const double Um = 0.5 * (UL + UR), d = 0.5 * (UL - UR), dP = PL - PR;
+    double X;
+    if (!pp->two_shock) {
+        X = (dP + d * (ZL - ZR)) / (ZL + ZR);
+        *Ps = 0.5 * ((PL + ZL * (d - X)) + (PR + ZR * (d + X)));
+        *Us = Um + X;
+        return;
+    }
+    const double s = pp->shock_s, q = pp->shock_q, A = s + q;
+    const double gL = rhoL * A, gR = rhoR * A, d2 = fmax(2.0 * d, 0.0);
+    /* which sides are shocks at the root: f decreases, so the left one is iff f < 0 at
+     * U = U_L, the right one iff f > 0 at U = U_R */
+    const double l = (dP - 2.0 * d * ZR - gR * d2 * d2 < 0.0) ? 1.0 : 0.0;
+    const double r = (dP + 2.0 * d * ZL + gL * d2 * d2 > 0.0) ? 1.0 : 0.0;
+    const double c2 = l * gL - r * gR, c1 = -(ZL + ZR) - 2.0 * d * (l * gL + r * gR);
+    const double c0 = dP + d * (ZL - ZR) + d * d * c2;
+    X = 2.0 * c0 / (-c1 + sqrt(fmax(c1 * c1 - 4.0 * c0 * c2, 0.0)));
+    double pl, pr, dpl, dpr;
+    for (int it = 0; it < pp->riemann_iters; ++it) {
+        pl = riemann_side(PL, rhoL, cL, s, q, d - X, &dpl);
+        pr = riemann_side(PR, rhoR, cR, s, q, d + X, &dpr);
+        X = X + (pl - pr) / (dpl + dpr);
+    }
+    pl = riemann_side(PL, rhoL, cL, s, q, d - X, &dpl);
+    pr = riemann_side(PR, rhoR, cR, s, q, d + X, &dpr);
+    *Ps = 0.5 * (pl + pr);
+    *Us = Um + X;
+}
+
 static inline double minmod(double a, double b)
 {
     if (a * b <= 0.0) return 0.0;
@@ -533,8 +589,11 @@ void pp_sph_gradients(const pp_sph_view *pv, const pp_sph_params *pp, const int6
  *   G = F(h)/Omega with grad-h (gas by summation), G_i = G_j = Fbar otherwise,
  *   Fbar = (F(h_i) + F(h_j))/2, w = v_ij.e, Pi_ij = -alpha_ij vsig w/(rho_i + rho_j)
  *   for w < 0, vsig = c_i + c_j - beta w, vsig_u = sqrt(|P_i - P_j|/rhobar).
- * formulation 1 (contact SPH, Parshikov & Medin 2002, JCP 180, eq. 25-31): an
- *   acoustic Riemann problem along e gives P*, U* (impedance Z = rho c) and
+ * formulation 1 (contact SPH, Parshikov & Medin 2002, JCP 180, eq. 25-31): a
+ *   Riemann problem along e gives P*, U* (pair_riemann: acoustic sides P + rho c D, or
+ *   two-shock sides P + rho D (s D + sqrt(q^2 D^2 + c^2)) for compressions D > 0, the
+ *   Rankine-Hugoniot shock of an ideal gas for s = q = (gamma + 1)/4; the acoustic
+ *   impedance of cold gas, rho c -> 0, lets a strong shock push it with P* -> 0); then
  *   dv_i/dt += -2 m_j P* Fbar e/(rho_i rho_j),
  *   du_i/dt += -2 m_j P* Fbar (U_i - U*)/(rho_i rho_j),  U = v . (x_j - x_i)/r.
  * Both are antisymmetric in (i, j): momentum is conserved to round-off, energy to
@@ -718,7 +777,6 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
             double vs = 0.5 * (ci + cj - beta * wneg);
             if (vs > vsig_max) vsig_max = vs;
             if (contact) {
-                const double Zi = rhoi * ci, Zj = rhoj * cj;
                 const double Ui = -(vi[0] * e[0] + vi[1] * e[1] + vi[2] * e[2]);
                 const double Uj = -(vj[0] * e[0] + vj[1] * e[1] + vj[2] * e[2]);
                 double PL = Pi, PR = Pj, UL = Ui, UR = Uj;
@@ -737,8 +795,8 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                     UL = Ui + 0.5 * minmod(r * gui, Uj - Ui);
                     UR = Uj - 0.5 * minmod(r * guj, Uj - Ui);
                 }
-                const double Ps = (Zj * PL + Zi * PR + Zi * Zj * (UL - UR)) / (Zi + Zj);
-                const double Us = (Zi * UL + Zj * UR + PL - PR) / (Zi + Zj);
+                double Ps, Us;
+                pair_riemann(pp, PL, PR, UL, UR, rhoi, rhoj, ci, cj, &Ps, &Us);
                 const double fac = 2.0 * mj * Ps * Fbar / (rhoi * rhoj);
                 for (int a = 0; a < dim; ++a) acc[a] -= fac * e[a];
                 du -= fac * (Ui - Us);

@@ -24,9 +24,16 @@ def _value(array, name):
 
 
 class EOS:
-    """Base class: subclasses implement ``pressure``, ``sound_speed``, ``energy``."""
+    r"""Base class: subclasses implement ``pressure``, ``sound_speed``, ``energy``.
+
+    ``shock_fit`` is (s, q) of the shock speed relative to the pre-shock material,
+    :math:`U_s = s\,u_p + \sqrt{q^2 u_p^2 + c^2}` at a velocity jump :math:`u_p`: the
+    impedance :math:`\rho U_s` of the two-shock Riemann problems of contact SPH
+    (``SPHParameters.riemann``); None where the EOS declares no such fit.
+    """
 
     fields = [density, energy, pressure, sound_speed]
+    shock_fit = None
 
     def update(self, array):
         """Fill ``pressure`` and ``sound_speed`` from ``density`` and ``energy``."""
@@ -59,6 +66,13 @@ class IdealGas(EOS):
 
     def c_params(self):
         return (self.gamma,)
+
+    @property
+    def shock_fit(self):
+        r"""(s, q) = ((gamma + 1)/4, (gamma + 1)/4): the Rankine--Hugoniot shock speed
+        :math:`U_s = a u_p + \sqrt{a^2 u_p^2 + c^2}`, exact for any strength."""
+        a = 0.25 * (self.gamma + 1.0)
+        return (a, a)
 
     def pressure(self, rho, e):
         return (self.gamma - 1.0) * np.asarray(rho) * np.asarray(e)
@@ -108,6 +122,12 @@ class StiffenedGas(EOS):
 
     def c_params(self):
         return (self.gamma, self.p_inf)
+
+    @property
+    def shock_fit(self):
+        r"""As the ideal gas in :math:`p + p_\infty`: exact, ((gamma + 1)/4, (gamma + 1)/4)."""
+        a = 0.25 * (self.gamma + 1.0)
+        return (a, a)
 
     @classmethod
     def material(cls, name):
@@ -164,6 +184,13 @@ class Tait(EOS):
     def c_params(self):
         return (self.rho0, self.c0, self.gamma)
 
+    @property
+    def shock_fit(self):
+        r"""The ideal-gas form with its weak-shock slope :math:`s = (1 + K')/4 = (\gamma +
+        1)/4` (Ruoff 1967): exact to first order in :math:`u_p/c`."""
+        a = 0.25 * (self.gamma + 1.0)
+        return (a, a)
+
     @classmethod
     def material(cls, name):
         """``"water"``, ``"aluminium"`` (Al 2024) or ``"copper"``: see
@@ -213,6 +240,11 @@ class MieGruneisen(EOS):
         if not (rho0 > 0 and c0 > 0 and s >= 0 and gamma0 >= 0):
             raise InputError("MieGruneisen: need rho0 > 0, c0 > 0, s >= 0, gamma0 >= 0")
         self.rho0, self.c0, self.s, self.gamma0 = map(float, (rho0, c0, s, gamma0))
+
+    @property
+    def shock_fit(self):
+        r"""(s, 0): the linear Hugoniot :math:`U_s = c + s u_p` itself."""
+        return (self.s, 0.0)
 
     @classmethod
     def material(cls, name):

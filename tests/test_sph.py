@@ -35,13 +35,8 @@ def test_strong_planar_shock_lands_where_the_exact_solver_puts_it():
     solver's (4 for gamma = 5/3) and the front sits within one pre-shock spacing of the
     exact shock (measured: 0.48 spacings ahead at the half-jump crossing, which a kernel
     of the larger pre-shock h puts ahead; plateau 4.002, peak 4.016)."""
-    from pyphia_lite.exact.riemann import RiemannSolution
-
-    n, gamma, t = 800, 5.0 / 3.0, 0.3
-    left, right = (1.0, 1.0, 1e-6), (1.0, -1.0, 1e-6)
-    sim = scenes.create("riemann", n=n, gamma=gamma, left=left, right=right, t_end=t)
-    sim.run(snapshots=1)
-    ex = RiemannSolution(left, right, gamma, 0.5)
+    n = 800
+    sim, ex, t = cold_streams(n)
     rho_star, x_shock = ex.rho_star_right, 0.5 + max(ex.wave_speeds()) * t
     d = sim.particles.data
     o = np.argsort(d["coords"]["x"])
@@ -54,6 +49,48 @@ def test_strong_planar_shock_lands_where_the_exact_solver_puts_it():
     x_half = x[k] + (half - rho[k]) / (rho[k + 1] - rho[k]) * (x[k + 1] - x[k])
     assert abs(x_half - x_shock) * n < 1.0, ((x_half - x_shock) * n, x_half, x_shock)
     assert abs(sim.totals()["momentum_x"]) < 1e-14
+
+def cold_streams(n=800, gamma=5.0 / 3.0, t=0.3, **kw):
+    """The strong planar shock of two colliding cold streams: (sim, exact solution, t)."""
+    from pyphia_lite.exact.riemann import RiemannSolution
+
+    left, right = (1.0, 1.0, 1e-6), (1.0, -1.0, 1e-6)
+    sim = scenes.create("riemann", n=n, gamma=gamma, left=left, right=right, t_end=t, **kw)
+    sim.run(snapshots=1)
+    return sim, RiemannSolution(left, right, gamma, 0.5), t
+
+
+def test_contact_formulation_two_shock_impedance_on_a_strong_shock():
+    """Contact SPH on the cold streams (Mach ~800): the two-shock impedances (default)
+    against the acoustic ones. The acoustic Z = rho c of the cold gas is ~0, so the gas
+    the shock reaches is pushed with P* ~ 0 until it is compressed: a density spike rides
+    on the front (measured peak 6.10 = 1.53 rho*); the two-shock Z = rho ((gamma+1)/4 D +
+    sqrt(...)) is the Rankine-Hugoniot impedance (peak 4.22 = 1.05 rho*). Either way the
+    plateau is 1.5 % under rho* (3.942 and 3.935), and mass balance, U_s = u_0 rho_0 /
+    (rho - rho_0), puts the front 1.57 and 1.77 spacings ahead for it: the half-jump
+    crossing (measured 1.99 and 2.26 spacings ahead) is where that balance and the
+    standard formulation's half-spacing lead put it, within one spacing."""
+    peaks = {}
+    for riemann in ("two_shock", "acoustic"):
+        sim, ex, t = cold_streams(formulation="contact", riemann=riemann)
+        n = sim.particles.n_own
+        rho_star, x_shock = ex.rho_star_right, 0.5 + max(ex.wave_speeds()) * t
+        d = sim.particles.data[:n]
+        o = np.argsort(d["coords"]["x"])
+        x, rho = d["coords"]["x"][o], d["density"]["value"][o]
+        mid = (x > 0.5 + 0.2 * (x_shock - 0.5)) & (x < 0.5 + 0.8 * (x_shock - 0.5))
+        plateau = np.median(rho[mid])
+        assert abs(plateau / rho_star - 1.0) < 2e-2, (riemann, plateau)
+        half = 0.5 * (1.0 + rho_star)
+        k = np.flatnonzero((x > 0.5) & (x < x_shock + 0.05) & (rho >= half))[-1]
+        x_half = x[k] + (half - rho[k]) / (rho[k + 1] - rho[k]) * (x[k + 1] - x[k])
+        lead = (1.0 / (plateau - 1.0) - 1.0 / (rho_star - 1.0)) * t * n  # spacings, u0 = 1
+        assert abs((x_half - x_shock) * n - lead - 0.5) < 1.0, (riemann, (x_half - x_shock) * n,
+                                                                lead)
+        assert abs(sim.totals()["momentum_x"]) < 1e-14
+        peaks[riemann] = rho.max() / rho_star
+    assert peaks["two_shock"] < 1.1 < 1.4 < peaks["acoustic"], peaks
+
 
 def test_sod_plain_kdk_and_corrector_agree():
     """The riemann default (plain KDK) against the corrected scheme on Sod, 400 particles:

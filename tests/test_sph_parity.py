@@ -40,6 +40,8 @@ CASES = [
     (3, dict(kernel_name="wendland_c4")),
     (2, dict(kernel_name="cubic", formulation="contact")),
     (1, dict(kernel_name="wendland_c4", formulation="contact", alpha_max=0.0)),
+    (3, dict(kernel_name="cubic", formulation="contact", riemann="acoustic")),
+    (2, dict(kernel_name="cubic", formulation="contact", reconstruct=False, riemann_iters=0)),
     (2, dict(kernel_name="cubic", continuity=True)),
 ]
 
@@ -157,3 +159,37 @@ def test_ghost_gather_equals_rebuilt_ghosts(dim, boundary, backend):
     np.testing.assert_array_equal(fast["id"], full["id"])
     for name in full.dtype.names:
         np.testing.assert_array_equal(fast[name], full[name], err_msg=name)
+
+
+def test_two_shock_riemann_pairs_match_the_exact_solver_where_both_waves_are_shocks():
+    """The pairwise Riemann problem of contact SPH (``sph_numpy.pair_riemann``, the C
+    ``pair_riemann``'s twin) against ``pyphia_lite.exact.riemann`` where both waves are
+    shocks, on which the two-shock sides are the ideal gas's Rankine-Hugoniot curves:
+    P* to 1e-9 after 4 Newton steps and to 1e-3 after the default 1 (measured 3.4e-4;
+    2.2e-2 for the closed-form start alone; pressure ratios 1 to 1e8, Mach up to
+    ~800); the acoustic sides miss a strong shock into cold gas by
+    orders of magnitude, and U* comes out exactly antisymmetric in the pair."""
+    from pyphia_lite.exact.riemann import RiemannSolution
+
+    gamma = 5.0 / 3.0
+    states = [((1.0, 1.0, 1e-6), (1.0, -1.0, 1e-6)), ((4.0, 0.0, 1.33), (1.0, -1.0, 1e-6)),
+              ((1.0, 0.5, 1.0), (1.0, -0.5, 1.0)), ((1.0, 3.0, 1.0), (0.125, 0.0, 0.1)),
+              ((1e-3, 0.0, 1e3), (1.0, -50.0, 1e-5)), ((0.5, 1.0, 0.2), (2.0, -2.0, 1.0))]
+    L = np.array([s[0] for s in states])
+    R = np.array([s[1] for s in states])
+    exact = np.array([RiemannSolution(a, b, gamma, 0.5).p_star for a, b in states])
+    assert np.all(exact > np.maximum(L[:, 2], R[:, 2]))  # both waves are shocks
+    c = lambda s: np.sqrt(gamma * s[:, 2] / s[:, 0])  # noqa: E731
+    for kw, tol in ((dict(riemann_iters=4), 1e-9), (dict(), 1e-3)):
+        params = SPHParameters(formulation="contact", **kw).with_eos(IdealGas(gamma))
+        Ps, Us = sph_numpy.pair_riemann(params, L[:, 2], R[:, 2], L[:, 1], R[:, 1],
+                                        L[:, 0], R[:, 0], c(L), c(R))
+        np.testing.assert_allclose(Ps, exact, rtol=tol)
+        Ps2, Us2 = sph_numpy.pair_riemann(params, R[:, 2], L[:, 2], -R[:, 1], -L[:, 1],
+                                          R[:, 0], L[:, 0], c(R), c(L))
+        np.testing.assert_array_equal(Us2, -Us)
+        np.testing.assert_array_equal(Ps2, Ps)
+    acoustic = SPHParameters(formulation="contact", riemann="acoustic")
+    Pa, _ = sph_numpy.pair_riemann(acoustic, L[:2, 2], R[:2, 2], L[:2, 1], R[:2, 1],
+                                   L[:2, 0], R[:2, 0], c(L[:2]), c(R[:2]))
+    assert np.all(Pa < 0.01 * exact[:2]), (Pa, exact[:2])

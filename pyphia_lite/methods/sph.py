@@ -38,9 +38,11 @@ The equations (gas; solids add the deviatoric stress)
   \alpha_u v^u_{sig}(u_i - u_j)\overline{F}_{ij}/(2\bar\rho_{ij})`,
   :math:`v^u_{sig} = \sqrt{|P_i - P_j|/\bar\rho_{ij}}` (Price 2008, JCP 227, 10040).
 * **Riemann-solver formulation** (``formulation="contact"``): contact SPH of
-  Parshikov & Medin (2002, JCP 180, 358): each pair solves an acoustic Riemann
-  problem along its axis for the contact pressure :math:`P^*` and velocity
-  :math:`U^*`; :math:`\dot{\mathbf v}_i = -\sum_j 2 m_j P^*\,\overline{F}_{ij}\,
+  Parshikov & Medin (2002, JCP 180, 358): each pair solves a Riemann problem along
+  its axis for the contact pressure :math:`P^*` and velocity :math:`U^*`, with the
+  two-shock impedances of Dukowicz (1985, JCP 61, 119; the ideal gas's
+  Rankine--Hugoniot shocks) or Parshikov & Medin's acoustic ones
+  (``SPHParameters.riemann``); :math:`\dot{\mathbf v}_i = -\sum_j 2 m_j P^*\,\overline{F}_{ij}\,
   \mathbf e_{ij}/(\rho_i\rho_j)`, :math:`\dot u_i = -\sum_j 2 m_j P^*
   \overline{F}_{ij}(U_i - U^*)/(\rho_i\rho_j)`; no artificial viscosity.
 * **Solids**: :math:`\sigma = -P I + S`; the deviatoric stress follows Hooke's
@@ -65,6 +67,7 @@ appended by :meth:`SPH.boundary_aliens`; totals and the time step go through
 particle's h does not depend on how the particles are split across ranks.
 """
 
+import dataclasses
 import time as _time
 from dataclasses import dataclass
 
@@ -78,6 +81,7 @@ from pyphia_lite.methods.kernels_sph import SUPPORT, get_kernel
 from pyphia_lite.simulation import Simulation, StateCheck
 
 FORMULATIONS = {"standard": 0, "contact": 1}
+RIEMANN_IMPEDANCES = ("two_shock", "acoustic")
 #: the C kernels of SPH._integrate
 _C_PASSES = {"kick_drift": "pp_sph_kick_drift", "kick": "pp_sph_kick",
              "kick_eos": "pp_sph_kick_eos"}
@@ -119,9 +123,25 @@ class SPHParameters:
         Contact formulation: MUSCL reconstruction of P and the normal velocity to the
         pair midpoint with minmod-limited SPH gradients (Parshikov & Medin 2002,
         sec. 4), second order in smooth flow; off: first-order pairwise Riemann problems.
+    riemann : str
+        Contact formulation: the impedances of the pairwise Riemann problems,
+        ``"two_shock"`` (default; Dukowicz 1985, JCP 61, 119: :math:`Z = \\rho (s D +
+        \\sqrt{q^2 D^2 + c^2})` at the compression D of the side, the Rankine--Hugoniot
+        impedance of an ideal gas for :math:`s = q = (\\gamma + 1)/4`) or
+        ``"acoustic"`` (:math:`Z = \\rho c`, Parshikov & Medin 2002: cold gas that a
+        strong shock reaches is pushed with :math:`P^* \\approx 0` until it is
+        compressed, and a density spike of 1.5 :math:`\\rho^*` rides on the front;
+        ``tests/test_sph.py``, the cold streams).
+    riemann_iters : int
+        Newton steps on the two-shock sides after the closed-form start (the root with
+        the sides :math:`P + \\rho c D + \\rho (s + q) D^2`); where both waves are
+        shocks, one gives P* to 3.4e-4 of the exact solver's, two to 1e-7 (pressure
+        ratios 1 to 1e8; ``tests/test_sph_parity.py``).
+    shock_fit : tuple of float or None
+        (s, q) of the two-shock impedance; None takes the EOS's ``shock_fit``.
     correct_gradient : bool
         Solids with continuity: the corrected kernel gradient :math:`G_{ij} = M_i^T
-        \nabla_i W_{ij}`, :math:`M_i = (\\sum_j V_j (x_j - x_i) \\otimes \nabla_i
+        \\nabla_i W_{ij}`, :math:`M_i = (\\sum_j V_j (x_j - x_i) \\otimes \\nabla_i
         W_{ij})^{-1}` (Randles & Libersky 1996), used in the strain rate and, in the
         variationally consistent form of Bonet & Lok (1999), in the forces
         :math:`f_i = \\sum_j V_i V_j (\\sigma_i G_{ij} - \\sigma_j G_{ji})`: exact for
@@ -145,6 +165,9 @@ class SPHParameters:
     h_tol: float = 1e-6
     correct_gradient: bool = True
     reconstruct: bool = True
+    riemann: str = "two_shock"
+    riemann_iters: int = 1
+    shock_fit: tuple | None = None
 
     def __post_init__(self):
         kern = get_kernel(self.kernel_name)
@@ -154,6 +177,18 @@ class SPHParameters:
         if self.formulation not in FORMULATIONS:
             raise InputError(f"formulation must be one of {list(FORMULATIONS)}, got "
                              f"{self.formulation!r}")
+        if self.riemann not in RIEMANN_IMPEDANCES:
+            raise InputError(f"riemann must be one of {list(RIEMANN_IMPEDANCES)}, got "
+                             f"{self.riemann!r}")
+        if not (isinstance(self.riemann_iters, (int, np.integer)) and self.riemann_iters >= 0):
+            raise InputError(f"riemann_iters must be an integer >= 0, got "
+                             f"{self.riemann_iters!r}")
+        if self.shock_fit is not None:
+            fit = tuple(float(v) for v in self.shock_fit)
+            if len(fit) != 2 or not all(v >= 0 for v in fit):
+                raise InputError(f"shock_fit must be two numbers (s, q) >= 0, got "
+                                 f"{self.shock_fit!r}")
+            self.shock_fit = fit
         if not self.eta > 0:
             raise InputError(f"eta must be > 0, got {self.eta}")
         if self.continuity:
@@ -164,6 +199,24 @@ class SPHParameters:
     @property
     def formulation_code(self):
         return FORMULATIONS[self.formulation]
+
+    @property
+    def two_shock(self):
+        """Whether the pairwise Riemann problems use two-shock impedances."""
+        return self.formulation == "contact" and self.riemann == "two_shock"
+
+    def with_eos(self, eos):
+        """These parameters with ``shock_fit`` taken from ``eos`` where it is needed and
+        not given (the two-shock contact formulation)."""
+        if not self.two_shock or self.shock_fit is not None:
+            return self
+        fit = getattr(eos, "shock_fit", None)
+        if fit is None:
+            raise InputError(f"formulation='contact' with riemann='two_shock' needs the "
+                             f"shock_fit (s, q) of the impedance, and {type(eos).__name__} "
+                             f"declares none: pass SPHParameters(shock_fit=(s, q)) or "
+                             f"riemann='acoustic'")
+        return dataclasses.replace(self, shock_fit=tuple(fit))
 
     def cstruct(self):
         """The ``pp_sph_params`` struct for the C kernels."""
@@ -177,7 +230,10 @@ class SPHParameters:
             "beta": self.beta, "alpha_u": self.alpha_u,
             "shear_modulus": self.shear_modulus, "art_eps": self.art_eps,
             "art_n": self.art_n, "art_dx": self.art_dx, "h_tol": self.h_tol,
-            "correct_gradient": int(self.correct_gradient)})
+            "correct_gradient": int(self.correct_gradient),
+            "two_shock": int(self.two_shock), "riemann_iters": int(self.riemann_iters),
+            "shock_s": self.shock_fit[0] if self.shock_fit else 0.0,
+            "shock_q": self.shock_fit[1] if self.shock_fit else 0.0})
 
 
 def particle_fields(dim, params, eos=None, solid=False):
@@ -292,7 +348,7 @@ class SPH(Simulation):
                          sets={"particles": particles}, t_end=t_end)
         if backend not in ("c", "numpy"):
             raise InputError(f"backend must be 'c' or 'numpy', got {backend!r}")
-        self.params = params or SPHParameters()
+        self.params = (params or SPHParameters()).with_eos(eos)
         self.eos = eos
         self.boundaries = [b if isinstance(b, Boundary) else Boundary(*b) for b in boundaries]
         self.cfl, self.cforce, self.skin = float(cfl), float(cforce), float(skin)

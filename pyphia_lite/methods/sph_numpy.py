@@ -158,6 +158,46 @@ def set_matrix(arr, name, M, rows):
             arr[name]["xyz"[a] + "xyz"[b]][rows] = M[:, a, b]
 
 
+def riemann_side(P, rho, c, s, q, D):
+    """Pressure behind one wave of a pair's Riemann problem at compression D, and its
+    slope in D: P + rho D (s D + sqrt(q^2 D^2 + c^2)) for D > 0 (a shock), P + rho c D
+    for D <= 0 (acoustic)."""
+    Dp = np.maximum(D, 0.0)
+    R = np.sqrt(q * q * Dp * Dp + c * c)
+    shock = D > 0.0
+    p = np.where(shock, P + rho * Dp * (s * Dp + R), P + rho * c * D)
+    dp = np.where(shock, rho * (2.0 * s * Dp + R + q * q * Dp * Dp / R), rho * c)
+    return p, dp
+
+
+def pair_riemann(params, PL, PR, UL, UR, rhoL, rhoR, cL, cR):
+    """P*, U* of the pairwise Riemann problems (the C ``pair_riemann``), in X = U* - U_m,
+    U_m = (U_L + U_R)/2, d = (U_L - U_R)/2.  Acoustic: the root of the linear sides (Z =
+    rho c).  Two-shock: the root of P + rho c D + rho (s + q) D^2 (Dukowicz 1985), a
+    quadratic's on the interval where p_L - p_R changes sign, then ``riemann_iters``
+    Newton steps on :func:`riemann_side`; P* the mean of the two sides."""
+    ZL, ZR = rhoL * cL, rhoR * cR
+    Um, d, dP = 0.5 * (UL + UR), 0.5 * (UL - UR), PL - PR
+    if not params.two_shock:
+        X = (dP + d * (ZL - ZR)) / (ZL + ZR)
+        return 0.5 * ((PL + ZL * (d - X)) + (PR + ZR * (d + X))), Um + X
+    s, q = params.shock_fit
+    gL, gR, d2 = rhoL * (s + q), rhoR * (s + q), np.maximum(2.0 * d, 0.0)
+    left = np.where(dP - 2.0 * d * ZR - gR * d2 * d2 < 0.0, 1.0, 0.0)
+    right = np.where(dP + 2.0 * d * ZL + gL * d2 * d2 > 0.0, 1.0, 0.0)
+    c2 = left * gL - right * gR
+    c1 = -(ZL + ZR) - 2.0 * d * (left * gL + right * gR)
+    c0 = dP + d * (ZL - ZR) + d * d * c2
+    X = 2.0 * c0 / (-c1 + np.sqrt(np.maximum(c1 * c1 - 4.0 * c0 * c2, 0.0)))
+    for _ in range(params.riemann_iters):
+        pl, dpl = riemann_side(PL, rhoL, cL, s, q, d - X)
+        pr, dpr = riemann_side(PR, rhoR, cR, s, q, d + X)
+        X = X + (pl - pr) / (dpl + dpr)
+    pl, _ = riemann_side(PL, rhoL, cL, s, q, d - X)
+    pr, _ = riemann_side(PR, rhoR, cR, s, q, d + X)
+    return 0.5 * (pl + pr), Um + X
+
+
 def minmod(a, b):
     """0 where a and b differ in sign, else the one of smaller magnitude."""
     return np.where(a * b <= 0.0, 0.0, np.where(np.abs(a) < np.abs(b), a, b))
@@ -223,7 +263,6 @@ def forces(arr, params, offsets, indices):
     acc = np.zeros((len(i), 3))
     du = np.zeros(len(i))
     if params.formulation_code == 1:
-        Zi, Zj = rho[i] * ci, rho[j] * cj
         vi3 = np.zeros((len(i), 3))
         vj3 = np.zeros((len(i), 3))
         vi3[:, :dim], vj3[:, :dim] = v[i], v[j]
@@ -239,8 +278,7 @@ def forces(arr, params, offsets, indices):
             PR = P[j] - 0.5 * minmod(r * gpj, P[j] - P[i])
             UL = Ui + 0.5 * minmod(r * gui, Uj - Ui)
             UR = Uj - 0.5 * minmod(r * guj, Uj - Ui)
-        Ps = (Zj * PL + Zi * PR + Zi * Zj * (UL - UR)) / (Zi + Zj)
-        Us = (Zi * UL + Zj * UR + PL - PR) / (Zi + Zj)
+        Ps, Us = pair_riemann(params, PL, PR, UL, UR, rho[i], rho[j], ci, cj)
         fac = 2.0 * m[j] * Ps * Fbar / (rho[i] * rho[j])
         acc -= fac[:, None] * e
         du -= fac * (Ui - Us)

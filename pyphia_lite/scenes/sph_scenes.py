@@ -66,7 +66,8 @@ def shock_tube_particles(n, left, right, x0, params, eos):
 @scene("riemann", method="sph", default=True)
 def riemann_sph(n=800, left=(1.0, 0.0, 1.0), right=(0.125, 0.0, 0.1), x0=0.5, gamma=1.4,
                 t_end=0.2, formulation="standard", kernel="cubic", cfl=0.3, alpha_min=0.1,
-                alpha_max=1.0, alpha_u=1.0, skin=1.0, corrector=False, backend="c"):
+                alpha_max=1.0, alpha_u=1.0, skin=1.0, corrector=False, riemann="two_shock",
+                backend="c"):
     """1D shock tube on [0, 1] with SPH: equal-mass particles, mirrored walls (Sod default).
 
     ``skin`` (a fraction of the support 2h) is wide, as candidate pairs are cheap in 1D:
@@ -82,7 +83,7 @@ def riemann_sph(n=800, left=(1.0, 0.0, 1.0), right=(0.125, 0.0, 0.1), x0=0.5, ga
         raise InputError(f"parameter x0 must lie in (0, 1), got {x0}")
     eos = IdealGas(gamma)
     params = SPHParameters(kernel_name=kernel, formulation=formulation, alpha_min=alpha_min,
-                           alpha_max=alpha_max, alpha_u=alpha_u)
+                           alpha_max=alpha_max, alpha_u=alpha_u, riemann=riemann)
     p, walls = shock_tube_particles(n, left, right, x0, params, eos)
     sim = SPH(p, eos=eos, params=params, boundaries=[Boundary(0, "wall", *walls)],
               t_end=t_end, scene="riemann", cfl=cfl, skin=skin, corrector=bool(corrector),
@@ -103,7 +104,7 @@ def lattice(n, dim, lo=-0.5, hi=0.5):
 def sedov_sph(n=64, dim=2, gamma=5.0 / 3.0, energy=1.0, rho=1.0, t_end=0.1,
               formulation="standard", kernel="cubic", cfl=0.15, alpha_min=0.1, alpha_max=1.0,
               alpha_u=0.0, p_ambient=1e-5, deposit=0.5, dt_growth=1.05, gradh=True,
-              corrector=True, backend="c"):
+              corrector=True, riemann="two_shock", backend="c"):
     r"""Sedov-Taylor point blast in 2D/3D with SPH (E = 1 in the central particles), periodic box.
 
     The energy goes to the particles within :math:`2 h_d` of the centre, weighted by
@@ -132,7 +133,7 @@ def sedov_sph(n=64, dim=2, gamma=5.0 / 3.0, energy=1.0, rho=1.0, t_end=0.1,
         raise InputError("parameters energy, rho and p_ambient must be > 0")
     eos = IdealGas(gamma)
     params = SPHParameters(kernel_name=kernel, formulation=formulation, alpha_min=alpha_min,
-                           alpha_max=alpha_max, alpha_u=alpha_u, gradh=bool(gradh))
+                           alpha_max=alpha_max, alpha_u=alpha_u, gradh=bool(gradh), riemann=riemann)
     x, dx = lattice(n, dim)
     return sedov_blast(x, rho * dx**dim, dx, params, eos, energy=energy, rho=rho,
                        p_ambient=p_ambient, deposit=deposit, t_end=t_end, cfl=cfl,
