@@ -287,9 +287,10 @@ def main(argv=None):
         {"alpha_min": 0.1, "alpha_max": 0.0}, {"alpha_max": 2.0}, {"alpha_max": 0.5},
         {"beta": 1.0}, {"beta": 4.0}, {"switch_sigma": 0.05}, {"switch_sigma": 0.3},
         {"kernel": "wendland_c2"}, {"kernel": "wendland_c4"}, {"eta": 1.0}, {"eta": 1.5},
-        {"formulation": "contact"}, {"deposit": 1.0}, {"deposit": 2.0}, {"start": "hex"},
-        {"start": "rings"}, {"start": "jitter"}, {"start": "glass"}, {"cfl": 0.075},
-        {"cfl": 0.3}, {"gradh": False}, {"alpha_u": 1.0}]
+        {"formulation": "contact"}, {"formulation": "contact", "riemann": "acoustic"},
+        {"formulation": "contact", "continuity": True}, {"deposit": 1.0}, {"deposit": 2.0},
+        {"start": "hex"}, {"start": "rings"}, {"start": "jitter"}, {"start": "glass"},
+        {"cfl": 0.075}, {"cfl": 0.3}, {"gradh": False}, {"alpha_u": 1.0}]
     lines += ["## 4. Variants at 64^2 (default: cubic, grad-h, alpha 0.1..1, beta 2, "
               "square lattice, deposit 0.5, cfl 0.15)", "",
               "| variant | particles | fit | mass | moment | peak | E_kin/E | noise/E | "
@@ -321,7 +322,8 @@ def main(argv=None):
     lines += ["", f"## 6. At {n6}^2", "", "| variant | particles | fit | mass | moment | peak | "
               "E_kin/E | noise/E | drift | E ahead (diagonals) |",
               "|---|---|---|---|---|---|---|---|---|---|"]
-    for nn, kw in ((n6, {}), (n6, {"alpha_u": 1.0}), (n6, {"deposit": 2.0}), (n6 - 1, {})):
+    for nn, kw in ((n6, {}), (n6, {"alpha_u": 1.0}), (n6, {"deposit": 2.0}), (n6 - 1, {}),
+                   (n6, {"formulation": "contact", "continuity": True})):
         lines.append(variant_row(nn, kw))
         print(lines[-1], flush=True)
 

@@ -595,7 +595,9 @@ void pp_sph_gradients(const pp_sph_view *pv, const pp_sph_params *pp, const int6
  *   Rankine-Hugoniot shock of an ideal gas for s = q = (gamma + 1)/4; the acoustic
  *   impedance of cold gas, rho c -> 0, lets a strong shock push it with P* -> 0); then
  *   dv_i/dt += -2 m_j P* Fbar e/(rho_i rho_j),
- *   du_i/dt += -2 m_j P* Fbar (U_i - U*)/(rho_i rho_j),  U = v . (x_j - x_i)/r.
+ *   du_i/dt += -2 m_j P* Fbar (U_i - U*)/(rho_i rho_j),  U = v . (x_j - x_i)/r,
+ *   and with continuity drho_i/dt = -2 rho_i sum_j m_j/rho_j (U_i - U*) Fbar (in
+ *   place of the density pass's sum_j m_j v_ij . grad W: du = P* drho / rho^2 per pair).
  * Both are antisymmetric in (i, j): momentum is conserved to round-off, energy to
  * the accuracy of the time integration.  Solids also get the velocity gradient
  *   dv^a/dx^b = sum_j m_j/rho_j (v_j - v_i)^a Fbar e^b
@@ -729,6 +731,7 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                 art_stress_2d(Si[0][0] - Pi, Si[1][1] - Pi, Si[0][1], rhoi, pp->art_eps, Ri);
         }
         double acc[3] = {0.0, 0.0, 0.0}, du = 0.0, vsig_max = ci, gv[3][3] = {{0.0}};
+        double vstar = 0.0;   /* contact with continuity: sum_j V_j (U_i - U*) Fbar */
         const int corrected = solid && pv->gc >= 0;
         pp_gas_i gi;   /* what the gas stages read of i */
         for (int a = 0; a < 3; ++a) { gi.x[a] = xi[a]; gi.v[a] = vi[a]; }
@@ -800,6 +803,7 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                 const double fac = 2.0 * mj * Ps * Fbar / (rhoi * rhoj);
                 for (int a = 0; a < dim; ++a) acc[a] -= fac * e[a];
                 du -= fac * (Ui - Us);
+                vstar += mj / rhoj * (Ui - Us) * Fbar;
             } else {
                 const double omj = has_omega ? ld(rj + pv->omega) : 1.0;
                 const double ai = (gradh ? Fi / omi : Fbar) * inv_rhoi2;
@@ -872,6 +876,13 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
         stv(ri, pv->a, dim, acc);
         st(ri + pv->du, du);
         st(ri + pv->vsig, vsig_max);
+        if (contact && pp->continuity) {
+            /* the density rate of the same Riemann problems (Parshikov & Medin 2002),
+             * so that du = P* drho / rho^2 pair by pair */
+            const double drho = -2.0 * rhoi * vstar;
+            st(ri + pv->drho, drho);
+            st(ri + pv->divv, -drho / rhoi);
+        }
         if (solid) {
             double ed[3][3], W[3][3], dS[3][3], tr = 0.0;
             if (corrected) {   /* the stress power with the corrected gradient */

@@ -43,6 +43,7 @@ CASES = [
     (3, dict(kernel_name="cubic", formulation="contact", riemann="acoustic")),
     (2, dict(kernel_name="cubic", formulation="contact", reconstruct=False, riemann_iters=0)),
     (2, dict(kernel_name="cubic", continuity=True)),
+    (2, dict(kernel_name="cubic", formulation="contact", continuity=True)),
 ]
 
 

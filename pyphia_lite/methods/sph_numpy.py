@@ -282,6 +282,11 @@ def forces(arr, params, offsets, indices):
         fac = 2.0 * m[j] * Ps * Fbar / (rho[i] * rho[j])
         acc -= fac[:, None] * e
         du -= fac * (Ui - Us)
+        if params.continuity:  # the density rate of the same Riemann problems
+            drho = -2.0 * rho[:n_own] * np.bincount(i, m[j] / rho[j] * (Ui - Us) * Fbar,
+                                                    minlength=n_own)
+            arr["density_rate"]["value"][:n_own] = drho
+            arr["div_v"]["value"][:n_own] = -drho / rho[:n_own]
     else:
         Gi = Fi / omega[i] if params.gradh else Fbar
         Gj = Fj / omega[j] if params.gradh else Fbar
