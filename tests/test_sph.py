@@ -198,6 +198,29 @@ def test_divergence_reports_step_time_element_field(tmp_path):
     assert bad_id >= 0
 
 
+def test_a_support_wider_than_the_periodic_box_stops_the_run():
+    """With continuity, h = eta (m/rho)^(1/d) follows the evolved density without bound:
+    a particle whose density falls 1e4-fold gets a support 2h larger than the periodic
+    box, whose one-image-deep ghosts would then give it silently wrong sums; the run
+    stops and names it, the field and the box."""
+    from pyphia_lite.eos import IdealGas
+    from pyphia_lite.methods.sph import SPHParameters
+    from pyphia_lite.scenes.sph_scenes import lattice, sedov_blast
+
+    x, dx = lattice(16, 2)
+    sim = sedov_blast(x, dx**2, dx, SPHParameters(continuity=True), IdealGas(5.0 / 3.0),
+                      energy=0.0, t_end=1.0)
+    sim.step(sim.next_dt())
+    d = sim.particles.data
+    d["density"]["value"][37] *= 1e-4
+    with pytest.raises(DivergenceError) as info:
+        sim.step(sim.next_dt())
+    err = info.value
+    assert err.field == "smoothing_length" and err.element == int(d["id"][37])
+    assert err.value > 0.5 and "periodic box length 1 along" in str(err)
+    assert "continuity=False" in str(err)
+
+
 def test_divergence_names_energy_of_the_particle():
     sim = scenes.create("riemann", n=200)
     d = sim.particles.data

@@ -805,7 +805,9 @@ class SPH(Simulation):
         R = arr["smoothing_length"]["value"]  # R = SUPPORT (1 + skin) h, scaled below
         c = arr["coords"][arr.dtype["coords"].names[boundary.axis]]
         fac = SUPPORT * (1.0 + self.skin)
-        wide = fac * float(self.reducer.max(float(R.max()) if len(R) else 0.0))
+        h_max = float(self.reducer.max(float(R.max()) if len(R) else 0.0))
+        self._check_support_fits(boundary, h_max)
+        wide = fac * h_max
         near = (c < boundary.lo + wide) | (c > boundary.hi - wide)
         need = fac * float(self.reducer.max(float(R[near].max()) if near.any() else 0.0))
         key = (boundary.axis, boundary.kind)
@@ -814,6 +816,29 @@ class SPH(Simulation):
         if w is None or need > w or need < 0.5 * w:
             w = widths[key] = 1.25 * need
         return w
+
+    def _check_support_fits(self, boundary, h_max):
+        """Stop when a kernel support 2h exceeds the length of a periodic or walled box:
+        the ghosts are one image (or mirror) deep, so the particle would miss the images
+        beyond and overlap its own -- its sums would be silently wrong.  Summation
+        density bounds h by the particle's own contribution; the continuity equation
+        does not (the evacuated centre of a blast).  ``h_max`` is global, so all ranks
+        take the same decision."""
+        length = boundary.hi - boundary.lo
+        if not SUPPORT * h_max > length:
+            return
+        data = self.particles.data
+        h = data["smoothing_length"]["value"]
+        i = int(np.argmax(h)) if len(h) else -1
+        raise DivergenceError(
+            step=self.step_count, time=self.time, element_set="particles",
+            element=int(data["id"][i]) if i >= 0 else -1, field="smoothing_length",
+            value=float(h[i]) if i >= 0 else h_max,
+            hint=f"its kernel support 2h = {SUPPORT * h_max:.4g} exceeds the "
+                 f"{boundary.kind} box length {length:.4g} along {'xyz'[boundary.axis]}: "
+                 "the particle would overlap its own image. Use more particles or a larger "
+                 "box" + (", or density by summation (continuity=False), which keeps h "
+                          "bounded" if self.params.continuity else ""))
 
     def boundary_aliens(self, name):
         """Append mirrored wall ghosts and periodic images (built from own + aliens).
