@@ -4,20 +4,23 @@ Runs (2D, gamma = 5/3, E = 1, rho = 1, t = 0.1; the three radius measures of
 ``sedov_diagnostics``: kernel-averaged profile fit, mass-deficit fit, moment radius):
 
 1. the measures on particles placed on the exact profile (their bias);
-2. SPH (grad-h default and ``gradh=False``) and the Euler FVM over n = 50 .. 200 per side;
+2. SPH (grad-h default, ``gradh=False`` and a constant alpha = 1) and the Euler FVM over
+   n = 50 .. 200 per side;
 3. the FVM and SPH started from the exact self-similar state at half the final radius;
 4. SPH variants at 64^2: viscosity, switch, kernel, eta, formulation, deposit, lattice
    (square, hexagonal, rings, jittered, a relaxed glass), cfl, grad-h, conductivity;
 5. the virial decomposition of the moment: d^2 I/dt^2 = 2 sum m v^2 + 2 sum m x.a, split
    into 4 E_kin + 2 d (gamma - 1) E_int and the rest (viscous pressure), against the
    self-similar 4 E_kin + 2 d (gamma - 1) E_int = 3.022;
-6. at 100^2: conductivity (Price 2008, alpha_u = 1), a wider deposit and an odd lattice
-   (a particle at the centre).
+6. at 100^2: conductivity (Price 2008, alpha_u = 1), a wider deposit, an odd lattice
+   (a particle at the centre) and contact SPH with continuity;
+7. the front by direction: the half-jump crossing between a lattice axis and a diagonal,
+   for the runs of 2 and the exact start of 3.
 Every SPH row also gives the energy found ahead of the shock (r > 1.08 R_ss, above the
 ambient) and the share of it within 15 degrees of the lattice diagonals (the jets).
 
 Writes ``benchmarks/results/sph_sedov.md``.  ``--quick``: n <= 64 and few variants (a
-minute); the full run took 9 min on one core of this machine.
+minute); the full run took 14 min on one core of this machine.
 Run: ``.venv/bin/python benchmarks/sph_sedov.py [--quick]``.
 """
 
@@ -112,6 +115,7 @@ def run_sph(n, virial=False, **kw):
              kinetic=tot["kinetic"] / tot["energy"], noise=velocity_noise(sim) / tot["energy"])
     d["ahead"], d["ahead_diagonal"] = energy_ahead(sim)
     d["ahead"] /= tot["energy"]
+    d["front"] = front_by_direction(sim)
     if virial:
         d["virial"] = np.array(vir)
     return d
@@ -131,6 +135,38 @@ def energy_ahead(sim, beyond=1.08, p_ambient=1e-5):
     return total, float(e[diag].sum()) / total if total > 0 else 0.0
 
 
+ANGLE_BINS = np.arange(0.0, 45.1, 7.5)  # degrees from the nearest lattice axis
+
+
+def front_by_direction(sim):
+    """Where the front is in each direction: the outer half-jump crossing, (1 + peak)/2,
+    of the density binned one spacing wide in radius within each of the angular bins
+    ``ANGLE_BINS`` (folded by the lattice's symmetry: 0 = an axis, 45 = a diagonal), as
+    r / R_ss - 1.  A sharp shock smeared by the kernel of the pre-shock h has it ~0.5
+    pre-shock spacings ahead (the planar cold streams, ``tests/test_sph.py``)."""
+    d = sim.particles.data[:sim.particles.n_own]
+    x, y, rho = d["coords"]["x"], d["coords"]["y"], d["density"]["value"]
+    R, n = EXACT.shock_radius(sim.time), sim.parameters["n"]
+    r = np.hypot(x, y)
+    th = np.degrees(np.arctan2(np.abs(y), np.abs(x)))
+    th = np.minimum(th, 90.0 - th)
+    edges = np.arange(0.8 * R, 1.25 * R, 1.0 / n)
+    out = []
+    for lo, hi in zip(ANGLE_BINS[:-1], ANGLE_BINS[1:]):
+        s = (th >= lo) & (th < hi if hi < 45.0 else th <= hi)
+        k = np.digitize(r[s], edges)
+        prof = np.array([rho[s][k == b].mean() if (k == b).any() else np.nan
+                         for b in range(1, len(edges))])
+        c = 0.5 * (edges[1:] + edges[:-1])
+        j = int(np.nanargmax(prof))
+        half = 0.5 * (1.0 + prof[j])
+        while j + 1 < len(prof) and prof[j + 1] > half:
+            j += 1
+        out.append(float((c[j] + (half - prof[j]) * (c[j + 1] - c[j]) / (prof[j + 1] - prof[j]))
+                         / R - 1.0) if j + 1 < len(prof) else float("nan"))
+    return out
+
+
 def sph_exact_start(n, frac):
     """SPH from the self-similar state at R = ``frac`` R(0.1) to t = 0.1
     (``sph_scenes.sedov_self_similar_state`` with the exact flow, E = 1)."""
@@ -140,6 +176,7 @@ def sph_exact_start(n, frac):
     sim.run(snapshots=1)
     d = sedov_diagnostics(sim)
     d["ahead"], d["ahead_diagonal"] = energy_ahead(sim)
+    d["front"] = front_by_direction(sim)
     return start, d
 
 
@@ -257,15 +294,20 @@ def main(argv=None):
 
     lines += ["## 2. Convergence with n (particles or cells per side)", "",
               "| n | SPH fit | SPH mass | SPH moment | SPH peak | SPH drift | SPH E ahead "
-              "(diagonals) | no-grad-h fit | no-grad-h mass | no-grad-h moment | FVM mass | "
-              "FVM moment |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "(diagonals) | no-grad-h fit | no-grad-h mass | no-grad-h moment | alpha = 1 fit | "
+              "alpha = 1 mass | alpha = 1 moment | alpha = 1 noise/E | FVM mass | FVM moment |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    fronts = []
     for n in sizes:
         a, g, f = run_sph(n), run_sph(n, gradh=False), fvm_measures(n)
+        v = run_sph(n, alpha_min=1.0, alpha_max=0.0)  # constant alpha = 1, no switch
+        fronts.append((f"point blast, {n}^2", n, a["front"]))
         lines.append(f"| {n} | {pct(a['radius_error'])} | {pct(a['mass_radius_error'])} | "
                      f"{pct(a['moment_radius_error'])} | {a['peak_density']:.2f} | "
                      f"{a['drift']:.1e} | {ahead(a)} | {pct(g['radius_error'])} | "
                      f"{pct(g['mass_radius_error'])} | {pct(g['moment_radius_error'])} | "
+                     f"{pct(v['radius_error'])} | {pct(v['mass_radius_error'])} | "
+                     f"{pct(v['moment_radius_error'])} | {v['noise']:.4f} | "
                      f"{pct(f['mass'])} | {pct(f['moment'])} |")
         print(lines[-1], flush=True)
     n_fvm = 64 if args.quick else 100
@@ -280,6 +322,7 @@ def main(argv=None):
               f"moment {pct(s1['moment_radius_error'])}; energy beyond 1.08 R_ss {ahead(s1)} "
               "(in brackets: the share of it within 15 degrees of the diagonals).", ""]
     print(lines[-2], flush=True)
+    fronts.append((f"exact start at 0.5 R, {n_fvm}^2", n_fvm, s1["front"]))
 
     variants = [{}, {"alpha_min": 1.0, "alpha_max": 0.0}, {"gradh": False},
                 {"kernel": "wendland_c2"}] if args.quick else [
@@ -327,6 +370,15 @@ def main(argv=None):
         lines.append(variant_row(nn, kw))
         print(lines[-1], flush=True)
 
+    bins = [f"{lo:g}-{hi:g} deg" for lo, hi in zip(ANGLE_BINS[:-1], ANGLE_BINS[1:])]
+    lines += ["", "## 7. The front by direction (0 deg: a lattice axis, 45: a diagonal)", "",
+              "The outer half-jump crossing of the density, binned one spacing wide in "
+              "radius per angular bin, ahead of R_ss in % of R_ss and, in brackets, in "
+              "pre-shock spacings (a sharp shock smeared by the pre-shock kernel: ~0.5).", "",
+              "| run | " + " | ".join(bins) + " |", "|---|" + "---|" * len(bins)]
+    for name, n, fr in fronts:
+        lines.append(f"| {name} | " + " | ".join(
+            f"{pct(v)} ({v * EXACT.shock_radius(T_END) * n:+.2f})" for v in fr) + " |")
     lines += ["", f"Load average at the end {os.getloadavg()[0]:.2f}.", ""]
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "sph_sedov.md").write_text("\n".join(lines))
