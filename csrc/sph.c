@@ -497,10 +497,14 @@ static inline double riemann_side(double P, double rho, double c, double s, doub
  * U* = (Z_L U_L + Z_R U_R + P_L - P_R)/(Z_L + Z_R), Z = rho c.  Two-shock: the sides
  * P + rho c D + rho A D^2 (A = s + q, Dukowicz 1985, JCP 61, 119), whose root is a
  * quadratic's on the interval where f(U) = p_L - p_R changes sign, then riemann_iters
- * Newton steps on riemann_side; P* is the mean of the two sides. */
-static inline void pair_riemann(const pp_sph_params *pp, double PL, double PR, double UL,
-                                double UR, double rhoL, double rhoR, double cL, double cR,
-                                double *Ps, double *Us)
+ * Newton steps on riemann_side; P* is the mean of the two sides.  Not inlined: inlined
+ * into force_rows it cost the gas path (which never calls it) a quarter of its speed
+ * (1e5 particles, 1 thread: 50 -> 38 M pairs/s in A/B runs), through the code GCC then
+ * made of the whole row loop. */
+static __attribute__((noinline)) void pair_riemann(const pp_sph_params *pp, double PL,
+                                                   double PR, double UL, double UR,
+                                                   double rhoL, double rhoR, double cL,
+                                                   double cR, double *Ps, double *Us)
 {
     const double ZL = rhoL * cL, ZR = rhoR * cR;
     const double Um = 0.5 * (UL + UR), d = 0.5 * (UL - UR), dP = PL - PR;
