@@ -598,9 +598,11 @@ void pp_sph_gradients(const pp_sph_view *pv, const pp_sph_params *pp, const int6
  *   two-shock sides P + rho D (s D + sqrt(q^2 D^2 + c^2)) for compressions D > 0, the
  *   Rankine-Hugoniot shock of an ideal gas for s = q = (gamma + 1)/4; the acoustic
  *   impedance of cold gas, rho c -> 0, lets a strong shock push it with P* -> 0); then
- *   dv_i/dt += -2 m_j P* Fbar e/(rho_i rho_j),
- *   du_i/dt += -2 m_j P* Fbar (U_i - U*)/(rho_i rho_j),  U = v . (x_j - x_i)/r,
- *   and with continuity drho_i/dt = -2 rho_i sum_j m_j/rho_j (U_i - U*) Fbar (in
+ *   dv_i/dt += -2 m_j P* G e/(rho_i rho_j),
+ *   du_i/dt += -2 m_j P* G (U_i - U*)/(rho_i rho_j),  U = v . (x_j - x_i)/r,
+ *   G = (F(h_i)/Omega_i + F(h_j)/Omega_j)/2 with grad-h (Fbar without), so that a
+ *   uniform lattice carries the stress P, as in formulation 0;
+ *   and with continuity drho_i/dt = -2 rho_i sum_j m_j/rho_j (U_i - U*) G (in
  *   place of the density pass's sum_j m_j v_ij . grad W: du = P* drho / rho^2 per pair).
  * Both are antisymmetric in (i, j): momentum is conserved to round-off, energy to
  * the accuracy of the time integration.  Solids also get the velocity gradient
@@ -804,10 +806,14 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                 }
                 double Ps, Us;
                 pair_riemann(pp, PL, PR, UL, UR, rhoi, rhoj, ci, cj, &Ps, &Us);
-                const double fac = 2.0 * mj * Ps * Fbar / (rhoi * rhoj);
+                /* the grad-h kernel gradient (F_i/Omega_i + F_j/Omega_j)/2: with Fbar the
+                 * stress of a uniform lattice is Omega P (1D cubic, eta 1.2: 1.02 P) */
+                const double omj = has_omega ? ld(rj + pv->omega) : 1.0;
+                const double Gc = gradh ? 0.5 * (Fi / omi + Fj / omj) : Fbar;
+                const double fac = 2.0 * mj * Ps * Gc / (rhoi * rhoj);
                 for (int a = 0; a < dim; ++a) acc[a] -= fac * e[a];
                 du -= fac * (Ui - Us);
-                vstar += mj / rhoj * (Ui - Us) * Fbar;
+                vstar += mj / rhoj * (Ui - Us) * Gc;
             } else {
                 const double omj = has_omega ? ld(rj + pv->omega) : 1.0;
                 const double ai = (gradh ? Fi / omi : Fbar) * inv_rhoi2;

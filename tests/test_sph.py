@@ -61,16 +61,15 @@ def cold_streams(n=800, gamma=5.0 / 3.0, t=0.3, **kw):
 
 
 def test_contact_formulation_two_shock_impedance_on_a_strong_shock():
-    """Contact SPH on the cold streams (Mach ~800): the two-shock impedances (default)
-    against the acoustic ones. The acoustic Z = rho c of the cold gas is ~0, so the gas
-    the shock reaches is pushed with P* ~ 0 until it is compressed: a density spike rides
-    on the front (measured peak 6.10 = 1.53 rho*); the two-shock Z = rho ((gamma+1)/4 D +
-    sqrt(...)) is the Rankine-Hugoniot impedance (peak 4.22 = 1.05 rho*). Either way the
-    plateau is 1.5 % under rho* (3.942 and 3.935), and mass balance, U_s = u_0 rho_0 /
-    (rho - rho_0), puts the front 1.57 and 1.77 spacings ahead for it: the half-jump
-    crossing (measured 1.99 and 2.26 spacings ahead) is where that balance and the
-    standard formulation's half-spacing lead put it, within one spacing."""
-    peaks = {}
+    """Contact SPH on the cold streams (Mach ~800): the two-shock impedances (default),
+    the gas's own Rankine-Hugoniot shocks, give the exact plateau (measured 3.997 against
+    rho* = 4) and put the half-jump crossing 0.49 spacings ahead, as the standard
+    formulation does (0.48). The acoustic Z = rho c of the cold gas is ~0, so the gas the
+    shock reaches is pushed with P* ~ 0 until compressed: its plateau is 0.9 % low
+    (3.965) and the front 1.35 spacings ahead. For both, the front is where mass balance,
+    U_s = u_0 rho_0 / (rho - rho_0), puts it for the plateau (0.08 and 0.96 spacings)
+    plus the kernel's half spacing, within one spacing."""
+    plateaus = {}
     for riemann in ("two_shock", "acoustic"):
         sim, ex, t = cold_streams(formulation="contact", riemann=riemann)
         n = sim.particles.n_own
@@ -79,17 +78,18 @@ def test_contact_formulation_two_shock_impedance_on_a_strong_shock():
         o = np.argsort(d["coords"]["x"])
         x, rho = d["coords"]["x"][o], d["density"]["value"][o]
         mid = (x > 0.5 + 0.2 * (x_shock - 0.5)) & (x < 0.5 + 0.8 * (x_shock - 0.5))
-        plateau = np.median(rho[mid])
-        assert abs(plateau / rho_star - 1.0) < 2e-2, (riemann, plateau)
+        plateau = plateaus[riemann] = np.median(rho[mid]) / rho_star
+        assert rho.max() < 1.02 * rho_star, (riemann, rho.max())
         half = 0.5 * (1.0 + rho_star)
         k = np.flatnonzero((x > 0.5) & (x < x_shock + 0.05) & (rho >= half))[-1]
         x_half = x[k] + (half - rho[k]) / (rho[k + 1] - rho[k]) * (x[k + 1] - x[k])
-        lead = (1.0 / (plateau - 1.0) - 1.0 / (rho_star - 1.0)) * t * n  # spacings, u0 = 1
-        assert abs((x_half - x_shock) * n - lead - 0.5) < 1.0, (riemann, (x_half - x_shock) * n,
-                                                                lead)
+        front = (x_half - x_shock) * n  # pre-shock spacings ahead of the exact shock
+        lead = (1.0 / (plateau * rho_star - 1.0) - 1.0 / (rho_star - 1.0)) * t * n  # u0 = 1
+        assert abs(front - lead - 0.5) < 1.0, (riemann, front, lead)
         assert abs(sim.totals()["momentum_x"]) < 1e-14
-        peaks[riemann] = rho.max() / rho_star
-    assert peaks["two_shock"] < 1.1 < 1.4 < peaks["acoustic"], peaks
+        if riemann == "two_shock":
+            assert abs(front) < 1.0, front
+    assert abs(plateaus["two_shock"] - 1.0) < 5e-3 and plateaus["acoustic"] < 0.995, plateaus
 
 
 def test_sod_plain_kdk_and_corrector_agree():

@@ -42,9 +42,16 @@ The equations (gas; solids add the deviatoric stress)
   its axis for the contact pressure :math:`P^*` and velocity :math:`U^*`, with the
   two-shock impedances of Dukowicz (1985, JCP 61, 119; the ideal gas's
   Rankine--Hugoniot shocks) or Parshikov & Medin's acoustic ones
-  (``SPHParameters.riemann``); :math:`\dot{\mathbf v}_i = -\sum_j 2 m_j P^*\,\overline{F}_{ij}\,
+  (``SPHParameters.riemann``); :math:`\dot{\mathbf v}_i = -\sum_j 2 m_j P^*\,G_{ij}\,
   \mathbf e_{ij}/(\rho_i\rho_j)`, :math:`\dot u_i = -\sum_j 2 m_j P^*
-  \overline{F}_{ij}(U_i - U^*)/(\rho_i\rho_j)`; no artificial viscosity.
+  G_{ij}(U_i - U^*)/(\rho_i\rho_j)`, with the grad-h gradient :math:`G_{ij} =
+  \tfrac12 (F_{ij}(h_i)/\Omega_i + F_{ij}(h_j)/\Omega_j)` (:math:`\overline{F}_{ij}`
+  with ``gradh=False``): with :math:`\overline{F}_{ij}` a uniform lattice carries the
+  stress :math:`\Omega P` (1.02 P in 1D, cubic, :math:`\eta = 1.2`), which put the
+  post-shock density 1.5 % low and flattened the Sod convergence at L1 = 2.7e-3; with
+  continuity the density rate is :math:`\dot\rho_i = -2\rho_i\sum_j (m_j/\rho_j)
+  (U_i - U^*) G_{ij}`, so that :math:`\dot u = P^*\dot\rho/\rho^2` pair by pair;
+  no artificial viscosity.
 * **Solids**: :math:`\sigma = -P I + S`; the deviatoric stress follows Hooke's
   law with the Jaumann rate :math:`\dot S = 2G(\dot\varepsilon - \tfrac13
   \mathrm{tr}\,\dot\varepsilon\, I) + S W^T + W S` (Gray, Monaghan & Swift 2001,

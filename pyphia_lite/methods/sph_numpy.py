@@ -279,11 +279,13 @@ def forces(arr, params, offsets, indices):
             UL = Ui + 0.5 * minmod(r * gui, Uj - Ui)
             UR = Uj - 0.5 * minmod(r * guj, Uj - Ui)
         Ps, Us = pair_riemann(params, PL, PR, UL, UR, rho[i], rho[j], ci, cj)
-        fac = 2.0 * m[j] * Ps * Fbar / (rho[i] * rho[j])
+        # the grad-h gradient: with Fbar a uniform lattice would carry Omega P
+        G = 0.5 * (Fi / omega[i] + Fj / omega[j]) if params.gradh else Fbar
+        fac = 2.0 * m[j] * Ps * G / (rho[i] * rho[j])
         acc -= fac[:, None] * e
         du -= fac * (Ui - Us)
         if params.continuity:  # the density rate of the same Riemann problems
-            drho = -2.0 * rho[:n_own] * np.bincount(i, m[j] / rho[j] * (Ui - Us) * Fbar,
+            drho = -2.0 * rho[:n_own] * np.bincount(i, m[j] / rho[j] * (Ui - Us) * G,
                                                     minlength=n_own)
             arr["density_rate"]["value"][:n_own] = drho
             arr["div_v"]["value"][:n_own] = -drho / rho[:n_own]
