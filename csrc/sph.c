@@ -737,7 +737,7 @@ static PP_SPH_INLINE void force_rows(const pp_sph_view *pv, const pp_sph_params 
                 art_stress_2d(Si[0][0] - Pi, Si[1][1] - Pi, Si[0][1], rhoi, pp->art_eps, Ri);
         }
         double acc[3] = {0.0, 0.0, 0.0}, du = 0.0, vsig_max = ci, gv[3][3] = {{0.0}};
-        double vstar = 0.0;   /* contact with continuity: sum_j V_j (U_i - U*) Fbar */
+        double vstar = 0.0;   /* contact with continuity: sum_j V_j (U_i - U*) G */
         const int corrected = solid && pv->gc >= 0;
         pp_gas_i gi;   /* what the gas stages read of i */
         for (int a = 0; a < 3; ++a) { gi.x[a] = xi[a]; gi.v[a] = vi[a]; }

@@ -23,6 +23,12 @@ def _value(array, name):
     return array[name]["value"]
 
 
+def _gamma_law_shock_fit(gamma):
+    """(s, q) = ((gamma + 1)/4, (gamma + 1)/4), the shock fit of a gamma-law gas."""
+    a = 0.25 * (gamma + 1.0)
+    return (a, a)
+
+
 class EOS:
     r"""Base class: subclasses implement ``pressure``, ``sound_speed``, ``energy``.
 
@@ -71,8 +77,7 @@ class IdealGas(EOS):
     def shock_fit(self):
         r"""(s, q) = ((gamma + 1)/4, (gamma + 1)/4): the Rankine--Hugoniot shock speed
         :math:`U_s = a u_p + \sqrt{a^2 u_p^2 + c^2}`, exact for any strength."""
-        a = 0.25 * (self.gamma + 1.0)
-        return (a, a)
+        return _gamma_law_shock_fit(self.gamma)
 
     def pressure(self, rho, e):
         return (self.gamma - 1.0) * np.asarray(rho) * np.asarray(e)
@@ -126,8 +131,7 @@ class StiffenedGas(EOS):
     @property
     def shock_fit(self):
         r"""As the ideal gas in :math:`p + p_\infty`: exact, ((gamma + 1)/4, (gamma + 1)/4)."""
-        a = 0.25 * (self.gamma + 1.0)
-        return (a, a)
+        return _gamma_law_shock_fit(self.gamma)
 
     @classmethod
     def material(cls, name):
@@ -188,8 +192,7 @@ class Tait(EOS):
     def shock_fit(self):
         r"""The ideal-gas form with its weak-shock slope :math:`s = (1 + K')/4 = (\gamma +
         1)/4` (Ruoff 1967): exact to first order in :math:`u_p/c`."""
-        a = 0.25 * (self.gamma + 1.0)
-        return (a, a)
+        return _gamma_law_shock_fit(self.gamma)
 
     @classmethod
     def material(cls, name):

@@ -137,8 +137,8 @@ class SPHParameters:
         impedance of an ideal gas for :math:`s = q = (\\gamma + 1)/4`) or
         ``"acoustic"`` (:math:`Z = \\rho c`, Parshikov & Medin 2002: cold gas that a
         strong shock reaches is pushed with :math:`P^* \\approx 0` until it is
-        compressed, and a density spike of 1.5 :math:`\\rho^*` rides on the front;
-        ``tests/test_sph.py``, the cold streams).
+        compressed; on the cold streams of ``tests/test_sph.py`` its plateau is 0.9 %
+        low and its front 1.35 spacings ahead, against 0.49 with two shocks).
     riemann_iters : int
         Newton steps on the two-shock sides after the closed-form start (the root with
         the sides :math:`P + \\rho c D + \\rho (s + q) D^2`); where both waves are
