@@ -4,23 +4,25 @@ Runs (2D, gamma = 5/3, E = 1, rho = 1, t = 0.1; the three radius measures of
 ``sedov_diagnostics``: kernel-averaged profile fit, mass-deficit fit, moment radius):
 
 1. the measures on particles placed on the exact profile (their bias);
-2. SPH (grad-h default, ``gradh=False`` and a constant alpha = 1) and the Euler FVM over
-   n = 50 .. 200 per side;
+2. SPH (grad-h default, ``gradh=False``, a constant alpha = 1 and the Cullen & Dehnen
+   switch) and the Euler FVM over n = 50 .. 200 per side;
 3. the FVM and SPH started from the exact self-similar state at half the final radius;
-4. SPH variants at 64^2: viscosity, switch, kernel, eta, formulation, deposit, lattice
-   (square, hexagonal, rings, jittered, a relaxed glass), cfl, grad-h, conductivity;
+4. SPH variants at 64^2: viscosity, switch (Morris & Monaghan's parameters, Cullen &
+   Dehnen's), kernel, eta, formulation, deposit, lattice (square, hexagonal, rings,
+   jittered, a relaxed glass), cfl, grad-h, conductivity;
 5. the virial decomposition of the moment: d^2 I/dt^2 = 2 sum m v^2 + 2 sum m x.a, split
    into 4 E_kin + 2 d (gamma - 1) E_int and the rest (viscous pressure), against the
    self-similar 4 E_kin + 2 d (gamma - 1) E_int = 3.022;
 6. at 100^2: conductivity (Price 2008, alpha_u = 1), a wider deposit, an odd lattice
-   (a particle at the centre) and contact SPH with continuity;
+   (a particle at the centre), contact SPH with continuity and the Cullen & Dehnen switch
+   (with and without grad-h, with the wider deposit);
 7. the front by direction: the half-jump crossing between a lattice axis and a diagonal,
    for the runs of 2 and the exact start of 3.
 Every SPH row also gives the energy found ahead of the shock (r > 1.08 R_ss, above the
 ambient) and the share of it within 15 degrees of the lattice diagonals (the jets).
 
 Writes ``benchmarks/results/sph_sedov.md``.  ``--quick``: n <= 64 and few variants (a
-minute); the full run took 14 min on one core of this machine.
+minute); the full run took 22 min on one core of this machine.
 Run: ``.venv/bin/python benchmarks/sph_sedov.py [--quick]``.
 """
 
@@ -112,7 +114,7 @@ def run_sph(n, virial=False, **kw):
     d.update(n_particles=sim.particles.n_own, steps=sim.step_count,
              initial_moment=sim.initial_moment,
              wall=time.perf_counter() - t0, drift=abs(tot["energy"] - e0) / e0,
-             kinetic=tot["kinetic"] / tot["energy"], noise=velocity_noise(sim) / tot["energy"])
+             kinetic=tot["kinetic"] / tot["energy"], noise=d["velocity_noise"])
     d["ahead"], d["ahead_diagonal"] = energy_ahead(sim)
     d["ahead"] /= tot["energy"]
     d["front"] = front_by_direction(sim)
@@ -178,19 +180,6 @@ def sph_exact_start(n, frac):
     d["ahead"], d["ahead_diagonal"] = energy_ahead(sim)
     d["front"] = front_by_direction(sim)
     return start, d
-
-
-def velocity_noise(sim):
-    """Kinetic energy about the mean radial flow of radial bins one spacing wide."""
-    d = sim.particles.data
-    x, y, m = d["coords"]["x"], d["coords"]["y"], d["mass"]["value"]
-    vx, vy = d["velocity"]["x"], d["velocity"]["y"]
-    r = np.hypot(x, y)
-    vr = (x * vx + y * vy) / np.maximum(r, 1e-300)
-    k = np.minimum((r * sim.parameters["n"]).astype(int), int(0.7 * sim.parameters["n"]))
-    mass, mom = np.bincount(k, m), np.bincount(k, m * vr)
-    vbar = (mom / np.maximum(mass, 1e-300))[k]
-    return float(0.5 * (m * (vx * vx + vy * vy)).sum() - 0.5 * (m * vbar * vbar).sum())
 
 
 def virial_terms(sim):
@@ -295,12 +284,16 @@ def main(argv=None):
     lines += ["## 2. Convergence with n (particles or cells per side)", "",
               "| n | SPH fit | SPH mass | SPH moment | SPH peak | SPH drift | SPH E ahead "
               "(diagonals) | no-grad-h fit | no-grad-h mass | no-grad-h moment | alpha = 1 fit | "
-              "alpha = 1 mass | alpha = 1 moment | alpha = 1 noise/E | FVM mass | FVM moment |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "alpha = 1 mass | alpha = 1 moment | alpha = 1 noise/E | Cullen-Dehnen fit | "
+              "Cullen-Dehnen mass | Cullen-Dehnen moment | Cullen-Dehnen peak | "
+              "Cullen-Dehnen noise/E | SPH noise/E | FVM mass | FVM moment |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+              "---|"]
     fronts = []
     for n in sizes:
         a, g, f = run_sph(n), run_sph(n, gradh=False), fvm_measures(n)
         v = run_sph(n, alpha_min=1.0, alpha_max=0.0)  # constant alpha = 1, no switch
+        c = run_sph(n, switch="cullen_dehnen")
         fronts.append((f"point blast, {n}^2", n, a["front"]))
         lines.append(f"| {n} | {pct(a['radius_error'])} | {pct(a['mass_radius_error'])} | "
                      f"{pct(a['moment_radius_error'])} | {a['peak_density']:.2f} | "
@@ -308,6 +301,9 @@ def main(argv=None):
                      f"{pct(g['mass_radius_error'])} | {pct(g['moment_radius_error'])} | "
                      f"{pct(v['radius_error'])} | {pct(v['mass_radius_error'])} | "
                      f"{pct(v['moment_radius_error'])} | {v['noise']:.4f} | "
+                     f"{pct(c['radius_error'])} | {pct(c['mass_radius_error'])} | "
+                     f"{pct(c['moment_radius_error'])} | {c['peak_density']:.2f} | "
+                     f"{c['noise']:.4f} | {a['noise']:.4f} | "
                      f"{pct(f['mass'])} | {pct(f['moment'])} |")
         print(lines[-1], flush=True)
     n_fvm = 64 if args.quick else 100
@@ -333,7 +329,9 @@ def main(argv=None):
         {"formulation": "contact"}, {"formulation": "contact", "riemann": "acoustic"},
         {"formulation": "contact", "continuity": True}, {"deposit": 1.0}, {"deposit": 2.0},
         {"start": "hex"}, {"start": "rings"}, {"start": "jitter"}, {"start": "glass"},
-        {"cfl": 0.075}, {"cfl": 0.3}, {"gradh": False}, {"alpha_u": 1.0}]
+        {"cfl": 0.075}, {"cfl": 0.3}, {"gradh": False}, {"alpha_u": 1.0},
+        {"switch": "cullen_dehnen"}, {"switch": "cullen_dehnen", "gradh": False},
+        {"switch": "cullen_dehnen", "alpha_max": 2.0}]
     lines += ["## 4. Variants at 64^2 (default: cubic, grad-h, alpha 0.1..1, beta 2, "
               "square lattice, deposit 0.5, cfl 0.15)", "",
               "| variant | particles | fit | mass | moment | peak | E_kin/E | noise/E | "
@@ -366,7 +364,10 @@ def main(argv=None):
               "E_kin/E | noise/E | drift | E ahead (diagonals) |",
               "|---|---|---|---|---|---|---|---|---|---|"]
     for nn, kw in ((n6, {}), (n6, {"alpha_u": 1.0}), (n6, {"deposit": 2.0}), (n6 - 1, {}),
-                   (n6, {"formulation": "contact", "continuity": True})):
+                   (n6, {"formulation": "contact", "continuity": True}),
+                   (n6, {"switch": "cullen_dehnen"}),
+                   (n6, {"switch": "cullen_dehnen", "gradh": False}),
+                   (n6, {"switch": "cullen_dehnen", "deposit": 2.0})):
         lines.append(variant_row(nn, kw))
         print(lines[-1], flush=True)
 

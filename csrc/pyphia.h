@@ -187,7 +187,7 @@ typedef struct {
     int64_t x, v, m, h, rho, omega, divv, p, c, u, a, du, alpha, vsig;
     int64_t vh, uh, rhoh, drho;
     int64_t s, sh, ds, gc, gp, gvel;
-    int64_t hz;
+    int64_t hz, divv0;
     int ns;
 } pp_sph_view;
 
@@ -199,6 +199,7 @@ typedef struct {
     int formulation;
     int continuity;
     double alpha_min, alpha_max, switch_sigma, beta, alpha_u;
+    int cullen_dehnen;          /* viscosity switch: Cullen & Dehnen 2010 (1), Morris & Monaghan 1997 (0) */
     double shear_modulus;
     double art_eps, art_n, art_dx;
     double h_tol;
@@ -221,7 +222,7 @@ void pp_sph_forces(const pp_sph_view *pv, const pp_sph_params *pp, const int64_t
 void pp_sph_gradients(const pp_sph_view *pv, const pp_sph_params *pp, const int64_t *offsets,
                       const int32_t *indices, int64_t begin, int64_t end);
 void pp_sph_kick_drift(const pp_sph_view *pv, const pp_sph_params *pp, double dt,
-                       int64_t begin, int64_t end);
+                       double dt_prev, int64_t begin, int64_t end);
 void pp_sph_kick(const pp_sph_view *pv, const pp_sph_params *pp, double dt,
                  int64_t begin, int64_t end);
 void pp_sph_kick_eos(const pp_sph_view *pv, const pp_sph_params *pp, double dt,

@@ -945,12 +945,18 @@ void pp_sph_forces(const pp_sph_view *pv, const pp_sph_params *pp, const int64_t
  * kick_drift: v_half = v + dt/2 a, x += dt v_half, then the predicted v = v + dt a
  * used by the velocity-dependent forces (same for u, rho with continuity, S);
  * h is predicted from div v (h *= 1 + dt div v/d, limited), and the viscosity
- * switch alpha (Morris & Monaghan 1997) is advanced implicitly:
+ * switch alpha is advanced, either (Morris & Monaghan 1997) implicitly in
  *   d alpha/dt = -(alpha - alpha_min)/tau + max(-div v, 0)(alpha_max - alpha),
- *   tau = h/(sigma c).
+ *   tau = h/(sigma c),
+ * or (Cullen & Dehnen 2010, in the form of Price et al. 2018, eq. 41-42, without the
+ * shear limiter) from the rate of div v over the last step,
+ * A = max(-(div v - div v_prev)/dt_prev, 0):
+ *   alpha_loc = min(10 h^2 A/c^2, alpha_max) (at least alpha_min); alpha jumps up to it
+ *   at once and decays towards it implicitly with tau = h/(sigma vsig);
+ * div v_prev then takes div v (dt_prev <= 0: the first step, A = 0).
  * kick: v = v_half + dt/2 a, and the same for u (rho, S). */
 void pp_sph_kick_drift(const pp_sph_view *pv, const pp_sph_params *pp, double dt,
-                       int64_t begin, int64_t end)
+                       double dt_prev, int64_t begin, int64_t end)
 {
     const int dim = pv->dim;
     for (int64_t i = begin; i < end; ++i) {
@@ -990,10 +996,27 @@ void pp_sph_kick_drift(const pp_sph_view *pv, const pp_sph_params *pp, double dt
         }
         if (pv->alpha >= 0 && pp->alpha_max > pp->alpha_min) {
             double al = ld(ri + pv->alpha), c = ld(ri + pv->c);
-            double inv_tau = pp->switch_sigma * c / h;
-            double src = divv < 0.0 ? -divv : 0.0;
-            al = (al + dt * (pp->alpha_min * inv_tau + src * pp->alpha_max)) /
-                 (1.0 + dt * (inv_tau + src));
+            if (pp->cullen_dehnen) {
+                double vs = ld(ri + pv->vsig), d0 = ld(ri + pv->divv0);
+                double rate = dt_prev > 0.0 ? (divv - d0) / dt_prev : 0.0;
+                double S = rate < 0.0 ? -10.0 * h * h * rate : 0.0;
+                double target = S <= 0.0 ? 0.0
+                              : (S < pp->alpha_max * c * c ? S / (c * c) : pp->alpha_max);
+                if (target < pp->alpha_min) target = pp->alpha_min;
+                vs = vs > c ? vs : c;
+                if (al <= target) {
+                    al = target;
+                } else {
+                    double k = dt * pp->switch_sigma * vs / h;
+                    al = (al + k * target) / (1.0 + k);
+                }
+                st(ri + pv->divv0, divv);
+            } else {
+                double inv_tau = pp->switch_sigma * c / h;
+                double src = divv < 0.0 ? -divv : 0.0;
+                al = (al + dt * (pp->alpha_min * inv_tau + src * pp->alpha_max)) /
+                     (1.0 + dt * (inv_tau + src));
+            }
             st(ri + pv->alpha, al);
         }
     }

@@ -58,3 +58,21 @@ def test_sedov_equals_serial(ranks, sedov_case, tmp_path):
     for key, value in ref_totals.items():
         scale = max(abs(v) for v in ref_totals.values())
         assert math.isclose(got[key], value, rel_tol=1e-12, abs_tol=1e-13 * scale), key
+
+
+def test_sph_sedov_with_the_cullen_dehnen_switch_equals_serial(tmp_path):
+    """The Cullen & Dehnen switch reads div v of the last step (``div_v_prev``, migrated
+    with the particle) and the last dt: 3 ranks against the serial run."""
+    method, defaults = implementation("sph")
+    params = {k: v for k, v in SMALL.items() if k in defaults}
+    params.update(dim=2, switch="cullen_dehnen")
+    ref_sets, ref_totals = serial_state("sedov", STEPS, method=method, **params)
+    sets = [f"method={method}"] + [f"{k}={v}" for k, v in params.items()]
+    proc, res = run_steps(3, "sedov", tmp_path / "s.npz", STEPS, sets, extra=["--decompose"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for name, ref in ref_sets.items():
+        assert_same_state(res[f"set_{name}"], ref)
+    got = totals_of(res)
+    scale = max(abs(v) for v in ref_totals.values())
+    for key, value in ref_totals.items():
+        assert math.isclose(got[key], value, rel_tol=1e-12, abs_tol=1e-13 * scale), key

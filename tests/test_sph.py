@@ -29,6 +29,58 @@ def test_sod_800_l1():
 
 
 
+def test_cullen_dehnen_switch_is_high_ahead_of_the_shock_and_off_in_smooth_flow():
+    """The Cullen & Dehnen (2010) switch in the form of Price et al. (2018): alpha jumps to
+    alpha_max where the compression begins, just ahead of the Sod shock (measured: 1.0 at
+    1.25 pre-shock spacings ahead; Morris & Monaghan's reaches 0.49, behind the shock),
+    and stays at alpha_min in the undisturbed gas and in the rarefaction, where div v > 0
+    (measured 0.1000); L1(rho) = 2.68e-3 (Morris & Monaghan: 2.66e-3)."""
+    from pyphia_lite.exact.riemann import RiemannSolution
+
+    sim = scenes.create("riemann", n=800, switch="cullen_dehnen")
+    sim.run(snapshots=1)
+    assert sod_l1(sim) <= 3.5e-3
+    d = sim.particles.data
+    x, alpha = d["coords"]["x"], d["alpha"]["value"]
+    x_shock = 0.5 + max(RiemannSolution((1.0, 0.0, 1.0), (0.125, 0.0, 0.1), 1.4,
+                                        0.5).wave_speeds()) * 0.2
+    dx_pre = d["mass"]["value"][0] / 0.125
+    k = int(np.argmax(alpha))
+    assert alpha[k] >= 0.95, alpha[k]
+    assert 0.0 < (x[k] - x_shock) / dx_pre < 3.0, (x[k] - x_shock) / dx_pre
+    head = 0.5 - np.sqrt(1.4) * 0.2  # the rarefaction's head
+    assert alpha[x < head - 0.02].max() < 0.1 + 1e-3
+    assert alpha[(x > 0.3) & (x < 0.45)].max() < 0.1 + 1e-3  # inside the fan
+    mm = scenes.create("riemann", n=800)
+    mm.run(snapshots=1)
+    assert mm.particles.data["alpha"]["value"].max() < 0.6  # M&M: lags the compression
+
+
+def test_restart_takes_the_steps_the_run_that_went_on_took(tmp_path):
+    """The last step is saved with the snapshot (``sph_last_dt``): the dt growth limit and
+    the Cullen & Dehnen switch's d(div v)/dt read it, so a restarted Sod run ends in the
+    very state of the one that went on (bit for bit, measured)."""
+    from test_io_cli import cli
+
+    from pyphia_lite.io import load
+
+    base = ["run", "riemann", "--set", "n=300", "--set", "switch=cullen_dehnen", "--quiet"]
+    full = cli(*base, "--set", "t_end=0.2", "--snapshots", "2", "--out", "full.h5",
+               cwd=tmp_path)
+    half = cli(*base, "--set", "t_end=0.1", "--snapshots", "1", "--out", "half.h5",
+               cwd=tmp_path)
+    assert full.returncode == 0 and half.returncode == 0, full.stderr + half.stderr
+    again = cli("run", "riemann", "--restart", "half.h5", "--set", "t_end=0.2",
+                "--snapshots", "2", "--out", "again.h5", "--quiet", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    with load(tmp_path / "full.h5") as f, load(tmp_path / "again.h5") as g:
+        assert f[-1].time == g[-1].time == 0.2 and f[-1].step == g[-1].step
+        a, b = f[-1]["particles"], g[-1]["particles"]
+        for name in ("coords", "velocity", "density", "energy", "alpha"):
+            for c in a[name].dtype.names:
+                assert np.array_equal(a[name][c], b[name][c]), (name, c)
+
+
 def test_strong_planar_shock_lands_where_the_exact_solver_puts_it():
     """Two cold streams (u = +-1, p = 1e-6: Mach ~ 800) collide at x0: a strong planar
     shock of the Sedov kind, without its divergence. The post-shock density is the exact
@@ -240,6 +292,8 @@ def test_bad_parameters_are_named():
         scenes.create("riemann", n=100, formulation="godunov")
     with pytest.raises(InputError, match="kernel"):
         scenes.create("riemann", n=100, kernel="gauss")
+    with pytest.raises(InputError, match="switch"):
+        scenes.create("riemann", n=100, switch="balsara")
 
 
 def test_numpy_backend_runs_the_scene():

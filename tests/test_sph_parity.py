@@ -42,6 +42,8 @@ CASES = [
     (1, dict(kernel_name="wendland_c4", formulation="contact", alpha_max=0.0)),
     (3, dict(kernel_name="cubic", formulation="contact", riemann="acoustic")),
     (2, dict(kernel_name="cubic", formulation="contact", reconstruct=False, riemann_iters=0)),
+    (2, dict(kernel_name="cubic", switch="cullen_dehnen")),
+    (3, dict(kernel_name="cubic", switch="cullen_dehnen", gradh=False, alpha_min=0.0)),
     (2, dict(kernel_name="cubic", continuity=True)),
     (2, dict(kernel_name="cubic", formulation="contact", continuity=True)),
 ]

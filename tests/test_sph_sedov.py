@@ -20,8 +20,9 @@ def run_sedov(n, **kw):
     return sim, diag
 
 
-def test_sedov_small_blast_physics():
-    sim, d = run_sedov(40)
+@pytest.mark.parametrize("switch", ["morris_monaghan", "cullen_dehnen"])
+def test_sedov_small_blast_physics(switch):
+    sim, d = run_sedov(40, switch=switch)
     assert d["time"] == 0.1
     assert abs(d["radius_error"]) < 0.05, d          # the shock is where it should be
     assert abs(d["mass_radius_error"]) < 0.05, d
@@ -81,6 +82,26 @@ def test_sedov_2d_10k_particles_shock_radius(sedov_10k):
     assert abs(d["radius_error"]) <= 0.01, d         # kernel-averaged profile fit
     assert abs(d["mass_radius_error"]) <= 0.01, d    # mass-deficit fit
     assert abs(d["moment_radius_error"]) <= 0.01, d  # moment of inertia
+
+
+@pytest.mark.slow
+def test_sedov_10k_cullen_dehnen_switch_gives_the_self_similar_shell():
+    """100^2 with the Cullen & Dehnen switch: viscosity ahead of the shell instead of
+    behind it leaves little velocity noise (measured 0.0115 E; Morris & Monaghan's
+    switch: 0.056 E), the peak density near the exact 4 (4.14; 6.05), the kinetic energy
+    near the self-similar 0.2665 E (0.2749; 0.3017) and the three radius measures in
+    agreement (+1.55 / +1.54 / +1.59 %): the shell has the self-similar shape and is
+    ahead as a whole, as in the FVM (README, "Sedov radius")."""
+    sim, d = run_sedov(100, switch="cullen_dehnen")
+    assert d["velocity_noise"] < 0.02, d
+    assert 3.5 < d["peak_density"] < 4.5, d
+    kinetic = sim.totals()["kinetic"] / sim.totals()["energy"]
+    assert abs(kinetic / 0.2665 - 1.0) < 0.05, kinetic
+    errors = [d["radius_error"], d["mass_radius_error"], d["moment_radius_error"]]
+    assert max(errors) - min(errors) < 3e-3, errors
+    assert 0.0 < min(errors) and max(errors) < 0.02, errors
+    assert d["energy_drift"] <= 5e-4, d
+    assert d["momentum"] < 1e-14, d
 
 
 def test_sedov_3d_runs_and_is_symmetric():

@@ -33,7 +33,12 @@ The equations (gas; solids add the deviatoric stress)
   w_{ij}` (Monaghan 1997, JCP 136, 298), with the Morris & Monaghan (1997, JCP
   136, 41) switch :math:`\dot\alpha_i = -(\alpha_i - \alpha_{min})/\tau_i +
   \max(-\nabla\cdot\mathbf v_i, 0)(\alpha_{max} - \alpha_i)`, :math:`\tau_i =
-  h_i/(\sigma c_i)`, which keeps it at :math:`\alpha_{min}` away from shocks.
+  h_i/(\sigma c_i)`, which keeps it at :math:`\alpha_{min}` away from shocks; or
+  (``switch="cullen_dehnen"``) the Cullen & Dehnen (2010, MNRAS 408, 669) switch in
+  the form of Price et al. (2018, PASA 35, e031): :math:`\alpha_i` jumps to
+  :math:`\min(10 h_i^2 A_i/c_i^2, \alpha_{max})`, :math:`A_i = \max(-\tfrac{d}{dt}
+  \nabla\cdot\mathbf v_i, 0)`, where the compression *begins*, and decays towards it
+  at the rate :math:`\sigma v_{sig,i}/h_i`.
 * **Artificial conductivity** :math:`\dot u_i \mathrel{+}= \sum_j m_j
   \alpha_u v^u_{sig}(u_i - u_j)\overline{F}_{ij}/(2\bar\rho_{ij})`,
   :math:`v^u_{sig} = \sqrt{|P_i - P_j|/\bar\rho_{ij}}` (Price 2008, JCP 227, 10040).
@@ -89,6 +94,7 @@ from pyphia_lite.simulation import Simulation, StateCheck
 
 FORMULATIONS = {"standard": 0, "contact": 1}
 RIEMANN_IMPEDANCES = ("two_shock", "acoustic")
+VISCOSITY_SWITCHES = ("morris_monaghan", "cullen_dehnen")
 #: the C kernels of SPH._integrate
 _C_PASSES = {"kick_drift": "pp_sph_kick_drift", "kick": "pp_sph_kick",
              "kick_eos": "pp_sph_kick_eos"}
@@ -113,8 +119,21 @@ class SPHParameters:
     continuity : bool
         Density by the continuity equation instead of summation.
     alpha_min, alpha_max, switch_sigma : float
-        Morris & Monaghan (1997) switch; ``alpha_max <= alpha_min`` keeps
-        :math:`\\alpha = \\alpha_{min}` constant.
+        The bounds and the decay rate :math:`\\sigma` of the viscosity switch;
+        ``alpha_max <= alpha_min`` keeps :math:`\\alpha = \\alpha_{min}` constant.
+    switch : str
+        ``"morris_monaghan"`` (default; Morris & Monaghan 1997, JCP 136, 41):
+        :math:`\\dot\\alpha = -(\\alpha - \\alpha_{min})\\sigma c/h + \\max(-\\nabla\\cdot
+        \\mathbf v, 0)(\\alpha_{max} - \\alpha)`, which rises only once the gas is being
+        compressed; or ``"cullen_dehnen"`` (Cullen & Dehnen 2010, MNRAS 408, 669, in
+        the form of Price et al. 2018, PASA 35, e031, sec. 2.2.9, without the shear
+        limiter): the shock indicator is the rate of compression, :math:`A =
+        \\max(-\\tfrac{d}{dt}\\nabla\\cdot\\mathbf v, 0)` (the change of div v over the
+        last step), :math:`\\alpha_{loc} = \\min(10 h^2 A/c^2, \\alpha_{max})` (at least
+        :math:`\\alpha_{min}`); :math:`\\alpha` jumps to :math:`\\alpha_{loc}` as soon as
+        that is larger, so that it is high *before* the gas is compressed, and decays
+        towards it at the rate :math:`\\sigma v_{sig}/h`.  Either is integrated in the
+        kick-drift pass.
     beta : float
         :math:`v_{sig} = c_i + c_j - \\beta w_{ij}`.
     alpha_u : float
@@ -163,6 +182,7 @@ class SPHParameters:
     alpha_min: float = 0.1
     alpha_max: float = 1.0
     switch_sigma: float = 0.1
+    switch: str = "morris_monaghan"
     beta: float = 2.0
     alpha_u: float = 1.0
     shear_modulus: float = 0.0
@@ -184,6 +204,9 @@ class SPHParameters:
         if self.formulation not in FORMULATIONS:
             raise InputError(f"formulation must be one of {list(FORMULATIONS)}, got "
                              f"{self.formulation!r}")
+        if self.switch not in VISCOSITY_SWITCHES:
+            raise InputError(f"switch must be one of {list(VISCOSITY_SWITCHES)}, got "
+                             f"{self.switch!r}")
         if self.riemann not in RIEMANN_IMPEDANCES:
             raise InputError(f"riemann must be one of {list(RIEMANN_IMPEDANCES)}, got "
                              f"{self.riemann!r}")
@@ -234,6 +257,7 @@ class SPHParameters:
             "gradh": int(self.gradh), "formulation": self.formulation_code,
             "continuity": int(self.continuity), "alpha_min": self.alpha_min,
             "alpha_max": self.alpha_max, "switch_sigma": self.switch_sigma,
+            "cullen_dehnen": int(self.switch == "cullen_dehnen"),
             "beta": self.beta, "alpha_u": self.alpha_u,
             "shear_modulus": self.shear_modulus, "art_eps": self.art_eps,
             "art_n": self.art_n, "art_dx": self.art_dx, "h_tol": self.h_tol,
@@ -255,6 +279,8 @@ def particle_fields(dim, params, eos=None, solid=False):
         f.append(scalar("omega"))
     if params.formulation == "standard" and params.alpha_max > params.alpha_min:
         f.append(scalar("alpha"))
+        if params.switch == "cullen_dehnen":
+            f.append(scalar("div_v_prev"))  # div v at the last kick-drift
     f += [scalar("energy"), vector("velocity_half", dim), vector("acceleration", dim),
           scalar("energy_half"), scalar("energy_rate"), scalar("horizon"), scalar("div_v"),
           scalar("signal_speed")]
@@ -308,7 +334,7 @@ _VIEW_FIELDS = {"x": "coords", "v": "velocity", "m": "mass", "h": "smoothing_len
                 "uh": "energy_half", "rhoh": "density_half", "drho": "density_rate",
                 "s": "stress_dev", "sh": "stress_half", "ds": "stress_rate",
                 "gc": "grad_correction", "gp": "grad_pressure", "gvel": "grad_velocity",
-                "hz": "horizon"}
+                "hz": "horizon", "divv0": "div_v_prev"}
 
 
 class SPH(Simulation):
@@ -663,10 +689,27 @@ class SPH(Simulation):
         self._forces_with_fresh_aliens()
 
     def initialise(self):
-        """Density, EOS and forces of the initial state (so that a^0 exists)."""
+        """Density, EOS and forces of the initial state (so that a^0 exists); the Cullen &
+        Dehnen switch's ``div_v_prev`` starts at div v (no rate of compression yet)."""
         self.update_horizon()
         self.update_rates()
         self.update_horizon()
+        d = self.particles.data
+        if "div_v_prev" in d.dtype.names:
+            d["div_v_prev"]["value"] = d["div_v"]["value"]
+
+    def snapshot_attrs(self):
+        """Also the last step (``sph_last_dt``): the dt growth limit and the Cullen &
+        Dehnen switch read it, so that a restart takes the steps the run that went on
+        took (:meth:`restore_attrs`)."""
+        attrs = super().snapshot_attrs()
+        if self.last_dt is not None:
+            attrs["sph_last_dt"] = float(self.last_dt)
+        return attrs
+
+    def restore_attrs(self, attrs):
+        if "sph_last_dt" in attrs:
+            self.last_dt = float(attrs["sph_last_dt"])
 
     def update_horizon(self):
         """``horizon = 2h (1 + skin)`` of the present h: the search radius the neighbour
@@ -681,14 +724,22 @@ class SPH(Simulation):
             self._h_version += 1
             self._moved = True
         n_own = self.particles.n_own
+        # the step before this one: the Cullen & Dehnen switch's d(div v)/dt (0: none yet)
+        dt_prev = self.last_dt or 0.0
         if self.backend == "c":
             pv, pp = self._view(), self._cparams
             fn = getattr(self._lib, _C_PASSES[which])
-            self._run(lambda b, e: fn(pv, pp, dt, b, e), n_own, cost=10.0)
+            if which == "kick_drift":
+                self._run(lambda b, e: fn(pv, pp, dt, dt_prev, b, e), n_own, cost=10.0)
+            else:
+                self._run(lambda b, e: fn(pv, pp, dt, b, e), n_own, cost=10.0)
         else:
             t0 = _time.perf_counter()
-            fn = _np_twin.kick_drift if which == "kick_drift" else _np_twin.kick
-            fn(self.particles.with_aliens, self.params, dt, n_own)
+            arr = self.particles.with_aliens
+            if which == "kick_drift":
+                _np_twin.kick_drift(arr, self.params, dt, n_own, dt_prev)
+            else:
+                _np_twin.kick(arr, self.params, dt, n_own)
             self.timings["kernels"] += _time.perf_counter() - t0
 
     def wrap_periodic(self):

@@ -354,8 +354,9 @@ def forces(arr, params, offsets, indices):
         set_tensor(arr, "stress_rate", dS)
 
 
-def kick_drift(arr, params, dt, n_own):
-    """Twin of ``pp_sph_kick_drift``."""
+def kick_drift(arr, params, dt, n_own, dt_prev=0.0):
+    """Twin of ``pp_sph_kick_drift`` (``dt_prev``: the step before, for the Cullen &
+    Dehnen switch; 0 on the first step)."""
     a = arr[:n_own]
     names = a.dtype.names
     dim = len(a.dtype["coords"].names)
@@ -380,11 +381,25 @@ def kick_drift(arr, params, dt, n_own):
     if not params.continuity:
         a["smoothing_length"]["value"] = h * np.clip(1.0 + dt * divv / dim, 0.8, 1.25)
     if "alpha" in names and params.alpha_max > params.alpha_min:
-        al = a["alpha"]["value"]
-        inv_tau = params.switch_sigma * a["sound_speed"]["value"] / h
-        src = np.maximum(-divv, 0.0)
-        al[:] = (al + dt * (params.alpha_min * inv_tau + src * params.alpha_max)) / (
-            1.0 + dt * (inv_tau + src))
+        al, c = a["alpha"]["value"], a["sound_speed"]["value"]
+        if params.switch == "cullen_dehnen":
+            # Cullen & Dehnen (2010), as Price et al. (2018): alpha_loc from the rate of
+            # compression, min(10 h^2 A / c^2, alpha_max), at least alpha_min
+            vs = np.maximum(a["signal_speed"]["value"], c)
+            rate = (divv - a["div_v_prev"]["value"]) / dt_prev if dt_prev > 0 else 0.0 * divv
+            S = 10.0 * h * h * np.maximum(-rate, 0.0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                loc = np.where(S <= 0.0, 0.0, np.where(S < params.alpha_max * c * c,
+                                                       S / (c * c), params.alpha_max))
+            target = np.where(loc > params.alpha_min, loc, params.alpha_min)
+            k = dt * params.switch_sigma * vs / h
+            al[:] = np.where(al <= target, target, (al + k * target) / (1.0 + k))
+            a["div_v_prev"]["value"] = divv
+        else:
+            inv_tau = params.switch_sigma * c / h
+            src = np.maximum(-divv, 0.0)
+            al[:] = (al + dt * (params.alpha_min * inv_tau + src * params.alpha_max)) / (
+                1.0 + dt * (inv_tau + src))
 
 
 def kick(arr, params, dt, n_own):

@@ -67,7 +67,7 @@ def shock_tube_particles(n, left, right, x0, params, eos):
 def riemann_sph(n=800, left=(1.0, 0.0, 1.0), right=(0.125, 0.0, 0.1), x0=0.5, gamma=1.4,
                 t_end=0.2, formulation="standard", kernel="cubic", cfl=0.3, alpha_min=0.1,
                 alpha_max=1.0, alpha_u=1.0, skin=1.0, corrector=False, riemann="two_shock",
-                backend="c"):
+                switch="morris_monaghan", backend="c"):
     """1D shock tube on [0, 1] with SPH: equal-mass particles, mirrored walls (Sod default).
 
     ``skin`` (a fraction of the support 2h) is wide, as candidate pairs are cheap in 1D:
@@ -83,7 +83,8 @@ def riemann_sph(n=800, left=(1.0, 0.0, 1.0), right=(0.125, 0.0, 0.1), x0=0.5, ga
         raise InputError(f"parameter x0 must lie in (0, 1), got {x0}")
     eos = IdealGas(gamma)
     params = SPHParameters(kernel_name=kernel, formulation=formulation, alpha_min=alpha_min,
-                           alpha_max=alpha_max, alpha_u=alpha_u, riemann=riemann)
+                           alpha_max=alpha_max, alpha_u=alpha_u, riemann=riemann,
+                           switch=switch)
     p, walls = shock_tube_particles(n, left, right, x0, params, eos)
     sim = SPH(p, eos=eos, params=params, boundaries=[Boundary(0, "wall", *walls)],
               t_end=t_end, scene="riemann", cfl=cfl, skin=skin, corrector=bool(corrector),
@@ -104,7 +105,7 @@ def lattice(n, dim, lo=-0.5, hi=0.5):
 def sedov_sph(n=64, dim=2, gamma=5.0 / 3.0, energy=1.0, rho=1.0, t_end=0.1,
               formulation="standard", kernel="cubic", cfl=0.15, alpha_min=0.1, alpha_max=1.0,
               alpha_u=0.0, p_ambient=1e-5, deposit=0.5, dt_growth=1.05, gradh=True,
-              corrector=True, riemann="two_shock", backend="c"):
+              corrector=True, riemann="two_shock", switch="morris_monaghan", backend="c"):
     r"""Sedov-Taylor point blast in 2D/3D with SPH (E = 1 in the central particles), periodic box.
 
     The energy goes to the particles within :math:`2 h_d` of the centre, weighted by
@@ -133,7 +134,8 @@ def sedov_sph(n=64, dim=2, gamma=5.0 / 3.0, energy=1.0, rho=1.0, t_end=0.1,
         raise InputError("parameters energy, rho and p_ambient must be > 0")
     eos = IdealGas(gamma)
     params = SPHParameters(kernel_name=kernel, formulation=formulation, alpha_min=alpha_min,
-                           alpha_max=alpha_max, alpha_u=alpha_u, gradh=bool(gradh), riemann=riemann)
+                           alpha_max=alpha_max, alpha_u=alpha_u, gradh=bool(gradh), riemann=riemann,
+                           switch=switch)
     x, dx = lattice(n, dim)
     return sedov_blast(x, rho * dx**dim, dx, params, eos, energy=energy, rho=rho,
                        p_ambient=p_ambient, deposit=deposit, t_end=t_end, cfl=cfl,
@@ -236,7 +238,9 @@ ho_0`),
     with a free radius) and the moment radius: :math:`\Delta I = \sum_i m_i (r_i^2 -
     r_{i,0}^2)`, which the self-similar profile gives as :math:`C R^{d+2}`, :math:`C =
     \int_0^1 (\rho_{ss} - \rho_0) s^2\, dV(s)` -- kernel-free and to first order
-    insensitive to a symmetric smear of the shock.
+    insensitive to a symmetric smear of the shock.  ``velocity_noise``: the kinetic
+    energy about the mean radial velocity of radial bins one lattice spacing wide, over
+    the blast energy (0 in the self-similar flow).
     """
     from scipy.optimize import minimize_scalar
 
@@ -296,7 +300,16 @@ ho_0`),
         dI = float(sim.reducer.sum(float((d["mass"]["value"] * r * r).sum()))) \
             - sim.initial_moment
         moment_radius = ss.moment_radius(dI, sim.time)
+    # velocity noise: the kinetic energy about the mean radial flow of radial bins one
+    # lattice spacing wide (out to 0.7 of the box), as a fraction of the blast energy
+    v = np.stack([d["velocity"][a] for a in d.dtype["velocity"].names], axis=1)
+    m = d["mass"]["value"]
+    vr = (x * v).sum(axis=1) / np.maximum(r, 1e-300)
+    k = np.minimum((r * n_side).astype(int), int(0.7 * n_side))
+    vbar = (np.bincount(k, m * vr) / np.maximum(np.bincount(k, m), 1e-300))[k]
+    noise = 0.5 * float((m * (v * v).sum(axis=1)).sum() - (m * vbar * vbar).sum())
     return {"shock_radius": float(fit.x), "exact_radius": R_ss, "mass_radius": mass_radius,
+            "velocity_noise": noise / ss.energy,
             "radius_error": float(fit.x / R_ss - 1.0),
             "mass_radius_error": mass_radius / R_ss - 1.0, "moment_radius": moment_radius,
             "moment_radius_error": moment_radius / R_ss - 1.0, "peak_density": float(rho.max()),
