@@ -72,9 +72,11 @@ def test_sedov_2d_10k_particles_peak_energy_momentum(sedov_10k):
                    "+1.54 % (moment) against the 1 % target.  The measures are unbiased "
                    "(test above); the Euler FVM at 100^2 cells is ahead by as much (moment "
                    "+1.39 %); the SPH moment radius is still +1.10 % at 200^2; no kernel, "
-                   "viscosity, lattice, deposit or cfl setting brings the three measures "
-                   "under 1 % robustly (grad-h off does at 100^2, not at 140^2 or 200^2; README, "
-                   "'Sedov radius', benchmarks/sph_sedov.py)")
+                   "viscosity, switch (Morris & Monaghan, Cullen & Dehnen), lattice, "
+                   "deposit or cfl setting brings the three measures under 1 % robustly: "
+                   "where the flow is clean the shell is 0.4 - 0.7 spacings ahead at every n, "
+                   "as in the FVM (grad-h off comes within 1 % at 100^2 with a noisy flow, "
+                   "not at 140^2 or 200^2; README, 'Sedov radius', benchmarks/sph_sedov.py)")
 def test_sedov_2d_10k_particles_shock_radius(sedov_10k):
     """Issue 4: shock radius within 1 % of the self-similar one, by each of the three
     measures of sedov_diagnostics (strict xfail: passes only when all three do)."""
