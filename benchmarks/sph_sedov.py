@@ -17,12 +17,15 @@ Runs (2D, gamma = 5/3, E = 1, rho = 1, t = 0.1; the three radius measures of
    (a particle at the centre), contact SPH with continuity and the Cullen & Dehnen switch
    (with and without grad-h, with the wider deposit);
 7. the front by direction: the half-jump crossing between a lattice axis and a diagonal,
-   for the runs of 2 and the exact start of 3.
+   for the runs of 2 and the exact start of 3;
+8. one 100^2 run with the Cullen & Dehnen switch measured at t = 0.0125 .. 0.1: the
+   discrete blast has no length but the spacing, so its error is a function of R/dx
+   alone, and this run in time retraces the runs of 2 over n.
 Every SPH row also gives the energy found ahead of the shock (r > 1.08 R_ss, above the
 ambient) and the share of it within 15 degrees of the lattice diagonals (the jets).
 
 Writes ``benchmarks/results/sph_sedov.md``.  ``--quick``: n <= 64 and few variants (a
-minute); the full run took 21 min on one core of this machine.
+minute); the full run took 22 min on one core of this machine.
 Run: ``.venv/bin/python benchmarks/sph_sedov.py [--quick]``.
 """
 
@@ -380,6 +383,19 @@ def main(argv=None):
     for name, n, fr in fronts:
         lines.append(f"| {name} | " + " | ".join(
             f"{pct(v)} ({v * EXACT.shock_radius(T_END) * n:+.2f})" for v in fr) + " |")
+    n8 = 64 if args.quick else 100
+    lines += ["", f"## 8. One {n8}^2 run in time (Cullen & Dehnen switch): the error against "
+              "R/dx", "", "| t | R/dx | fit | mass | moment | moment in spacings | noise/E |",
+              "|---|---|---|---|---|---|---|"]
+    sim = build_sph(n8, switch="cullen_dehnen")
+    for t in (0.0125, 0.025, 0.05, 0.075, 0.1):
+        sim.run(t_end=t, snapshots=1)
+        d = sedov_diagnostics(sim)
+        ahead_dx = d["moment_radius_error"] * d["exact_radius"] * n8
+        lines.append(f"| {t:g} | {d['exact_radius'] * n8:.1f} | {pct(d['radius_error'])} | "
+                     f"{pct(d['mass_radius_error'])} | {pct(d['moment_radius_error'])} | "
+                     f"{ahead_dx:.2f} | {d['velocity_noise']:.4f} |")
+        print(lines[-1], flush=True)
     lines += ["", f"Load average at the end {os.getloadavg()[0]:.2f}.", ""]
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "sph_sedov.md").write_text("\n".join(lines))

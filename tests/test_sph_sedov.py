@@ -35,6 +35,21 @@ def test_sedov_small_blast_physics(switch):
     assert x["density"]["value"][r < 0.1].max() < 0.5
 
 
+def test_the_point_blast_depends_on_the_radius_in_spacings_alone():
+    """With E = rho = 1 the lattice spacing is the only length of the discrete blast
+    (p_ambient aside): the run with n per side at time t is the run with 2n at t/4, as
+    R_ss / dx is the same.  So the error at 100^2 and t = 0.1 is the error at R = 36.5
+    spacings, whatever n (measured: 40^2 at 0.1 and 80^2 at 0.025 take the same 274
+    steps; moment radius +1.91200 % in both, mass-deficit radius +1.8366 / +1.8367 %)."""
+    sim_a, a = run_sedov(40)
+    sim_b, b = run_sedov(80, t_end=0.025)
+    assert sim_a.step_count == sim_b.step_count
+    assert abs(a["moment_radius_error"] - b["moment_radius_error"]) < 1e-5, (a, b)
+    assert abs(a["mass_radius_error"] - b["mass_radius_error"]) < 1e-5, (a, b)
+    assert abs(a["peak_density"] / b["peak_density"] - 1.0) < 1e-4, (a, b)
+    assert abs(a["velocity_noise"] - b["velocity_noise"]) < 1e-4, (a, b)
+
+
 def test_radius_measures_are_unbiased_on_the_exact_profile():
     """The three radius measures of sedov_diagnostics read the self-similar radius off
     particles that carry the exact profile: the 100^2 lattice mapped radially so that
