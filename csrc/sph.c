@@ -948,7 +948,7 @@ void pp_sph_forces(const pp_sph_view *pv, const pp_sph_params *pp, const int64_t
  * switch alpha is advanced, either (Morris & Monaghan 1997) implicitly in
  *   d alpha/dt = -(alpha - alpha_min)/tau + max(-div v, 0)(alpha_max - alpha),
  *   tau = h/(sigma c),
- * or (Cullen & Dehnen 2010, in the form of Price et al. 2018, eq. 41-42, without the
+ * or (Cullen & Dehnen 2010, in the form of Phantom, Price et al. 2018, without the
  * shear limiter) from the rate of div v over the last step,
  * A = max(-(div v - div v_prev)/dt_prev, 0):
  *   alpha_loc = min(10 h^2 A/c^2, alpha_max) (at least alpha_min); alpha jumps up to it

@@ -126,7 +126,7 @@ class SPHParameters:
         :math:`\\dot\\alpha = -(\\alpha - \\alpha_{min})\\sigma c/h + \\max(-\\nabla\\cdot
         \\mathbf v, 0)(\\alpha_{max} - \\alpha)`, which rises only once the gas is being
         compressed; or ``"cullen_dehnen"`` (Cullen & Dehnen 2010, MNRAS 408, 669, in
-        the form of Price et al. 2018, PASA 35, e031, sec. 2.2.9, without the shear
+        the form of the Phantom code, Price et al. 2018, PASA 35, e031, without the shear
         limiter): the shock indicator is the rate of compression, :math:`A =
         \\max(-\\tfrac{d}{dt}\\nabla\\cdot\\mathbf v, 0)` (the change of div v over the
         last step), :math:`\\alpha_{loc} = \\min(10 h^2 A/c^2, \\alpha_{max})` (at least
