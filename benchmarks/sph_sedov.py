@@ -25,7 +25,7 @@ Every SPH row also gives the energy found ahead of the shock (r > 1.08 R_ss, abo
 ambient) and the share of it within 15 degrees of the lattice diagonals (the jets).
 
 Writes ``benchmarks/results/sph_sedov.md``.  ``--quick``: n <= 64 and few variants (a
-minute); the full run took 22 min on one core of this machine.
+minute); the full run took 21 - 28 min on one core of this shared machine.
 Run: ``.venv/bin/python benchmarks/sph_sedov.py [--quick]``.
 """
 
