@@ -250,6 +250,12 @@ def pct(x):
     return f"{100 * x:+.2f} %"
 
 
+def radii(d):
+    """The three radius errors of ``sedov_diagnostics`` as table cells: fit | mass | moment."""
+    return (f"{pct(d['radius_error'])} | {pct(d['mass_radius_error'])} | "
+            f"{pct(d['moment_radius_error'])}")
+
+
 def ahead(a):
     if a["ahead"] < 5e-4:  # (the share of next to nothing says nothing)
         return f"{100 * a['ahead']:.2f} %"
@@ -259,8 +265,7 @@ def ahead(a):
 def variant_row(n, kw):
     a = run_sph(n, **kw)
     return (f"| {kw or 'default'}{'' if n % 2 == 0 else f' (n = {n})'} | {a['n_particles']} | "
-            f"{pct(a['radius_error'])} | {pct(a['mass_radius_error'])} | "
-            f"{pct(a['moment_radius_error'])} | {a['peak_density']:.2f} | {a['kinetic']:.4f} | "
+            f"{radii(a)} | {a['peak_density']:.2f} | {a['kinetic']:.4f} | "
             f"{a['noise']:.4f} | {a['drift']:.1e} | {ahead(a)} |")
 
 
@@ -281,8 +286,7 @@ def main(argv=None):
     b = measure_bias(64 if args.quick else 100)
     lines += ["## 1. The measures on particles carrying the exact profile", "",
               "| kernel fit | mass deficit | moment |", "|---|---|---|",
-              f"| {pct(b['radius_error'])} | {pct(b['mass_radius_error'])} | "
-              f"{pct(b['moment_radius_error'])} |", ""]
+              f"| {radii(b)} |", ""]
 
     lines += ["## 2. Convergence with n (particles or cells per side)", "",
               "| n | SPH fit | SPH mass | SPH moment | SPH peak | SPH drift | SPH E ahead "
@@ -298,14 +302,10 @@ def main(argv=None):
         v = run_sph(n, alpha_min=1.0, alpha_max=0.0)  # constant alpha = 1, no switch
         c = run_sph(n, switch="cullen_dehnen")
         fronts.append((f"point blast, {n}^2", n, a["front"]))
-        lines.append(f"| {n} | {pct(a['radius_error'])} | {pct(a['mass_radius_error'])} | "
-                     f"{pct(a['moment_radius_error'])} | {a['peak_density']:.2f} | "
-                     f"{a['drift']:.1e} | {ahead(a)} | {pct(g['radius_error'])} | "
-                     f"{pct(g['mass_radius_error'])} | {pct(g['moment_radius_error'])} | "
-                     f"{pct(v['radius_error'])} | {pct(v['mass_radius_error'])} | "
-                     f"{pct(v['moment_radius_error'])} | {v['noise']:.4f} | "
-                     f"{pct(c['radius_error'])} | {pct(c['mass_radius_error'])} | "
-                     f"{pct(c['moment_radius_error'])} | {c['peak_density']:.2f} | "
+        lines.append(f"| {n} | {radii(a)} | {a['peak_density']:.2f} | "
+                     f"{a['drift']:.1e} | {ahead(a)} | {radii(g)} | "
+                     f"{radii(v)} | {v['noise']:.4f} | "
+                     f"{radii(c)} | {c['peak_density']:.2f} | "
                      f"{c['noise']:.4f} | {a['noise']:.4f} | "
                      f"{pct(f['mass'])} | {pct(f['moment'])} |")
         print(lines[-1], flush=True)
@@ -392,8 +392,7 @@ def main(argv=None):
         sim.run(t_end=t, snapshots=1)
         d = sedov_diagnostics(sim)
         ahead_dx = d["moment_radius_error"] * d["exact_radius"] * n8
-        lines.append(f"| {t:g} | {d['exact_radius'] * n8:.1f} | {pct(d['radius_error'])} | "
-                     f"{pct(d['mass_radius_error'])} | {pct(d['moment_radius_error'])} | "
+        lines.append(f"| {t:g} | {d['exact_radius'] * n8:.1f} | {radii(d)} | "
                      f"{ahead_dx:.2f} | {d['velocity_noise']:.4f} |")
         print(lines[-1], flush=True)
     lines += ["", f"Load average at the end {os.getloadavg()[0]:.2f}.", ""]

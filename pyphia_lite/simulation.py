@@ -295,16 +295,21 @@ class Simulation:
         return self
 
     def snapshot_attrs(self):
-        """Extra attributes of a snapshot group: the output schedule (for a restart)."""
-        if self._schedule is None:
-            return {}
-        origin, t_end, snapshots = self._schedule
-        return {"output_origin": float(origin), "output_t_end": float(t_end),
-                "output_snapshots": int(snapshots)}
+        """Extra attributes of a snapshot group: the output schedule and the last step
+        (``last_dt``, which a method's step limit may read, as SPH's dt growth and its
+        Cullen & Dehnen switch do), for a restart."""
+        attrs = {} if self.last_dt is None else {"last_dt": float(self.last_dt)}
+        if self._schedule is not None:
+            origin, t_end, snapshots = self._schedule
+            attrs.update(output_origin=float(origin), output_t_end=float(t_end),
+                         output_snapshots=int(snapshots))
+        return attrs
 
     def restore_attrs(self, attrs):
-        """Take back, on a restart, what a method added to :meth:`snapshot_attrs` (the
-        base class keeps nothing beyond the records and the schedule)."""
+        """Take back, on a restart, what :meth:`snapshot_attrs` saved beyond the records
+        and the schedule: the last step (a method adds its own state)."""
+        if "last_dt" in attrs:
+            self.last_dt = float(attrs["last_dt"])
 
     def open_writer(self, out, *, xdmf=True, mode="w"):
         """The snapshot writer of :meth:`run` (under MPI: the decomposition's, rank 0 writes)."""

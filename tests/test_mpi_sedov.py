@@ -45,6 +45,11 @@ def test_sedov_equals_serial(ranks, sedov_case, tmp_path):
     method, params, (ref_sets, ref_totals) = sedov_case
     sets = ([] if method is None else [f"method={method}"]) + \
         [f"{k}={v}" for k, v in params.items()]
+    assert_equals_serial(ranks, sets, ref_sets, ref_totals, tmp_path)
+
+
+def assert_equals_serial(ranks, sets, ref_sets, ref_totals, tmp_path):
+    """``sedov`` with ``sets`` on ``ranks`` ranks for STEPS steps against the serial state."""
     proc, res = run_steps(ranks, "sedov", tmp_path / "s.npz", STEPS, sets,
                           extra=["--decompose"])
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -68,11 +73,4 @@ def test_sph_sedov_with_the_cullen_dehnen_switch_equals_serial(tmp_path):
     params.update(dim=2, switch="cullen_dehnen")
     ref_sets, ref_totals = serial_state("sedov", STEPS, method=method, **params)
     sets = [f"method={method}"] + [f"{k}={v}" for k, v in params.items()]
-    proc, res = run_steps(3, "sedov", tmp_path / "s.npz", STEPS, sets, extra=["--decompose"])
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    for name, ref in ref_sets.items():
-        assert_same_state(res[f"set_{name}"], ref)
-    got = totals_of(res)
-    scale = max(abs(v) for v in ref_totals.values())
-    for key, value in ref_totals.items():
-        assert math.isclose(got[key], value, rel_tol=1e-12, abs_tol=1e-13 * scale), key
+    assert_equals_serial(3, sets, ref_sets, ref_totals, tmp_path)

@@ -53,11 +53,13 @@ def test_cullen_dehnen_switch_is_high_ahead_of_the_shock_and_off_in_smooth_flow(
     assert alpha[(x > 0.3) & (x < 0.45)].max() < 0.1 + 1e-3  # inside the fan
     mm = scenes.create("riemann", n=800)
     mm.run(snapshots=1)
-    assert mm.particles.data["alpha"]["value"].max() < 0.6  # M&M: lags the compression
+    alpha_mm = mm.particles.data["alpha"]["value"]
+    assert alpha_mm.max() < 0.6  # M&M: lags the compression
+    assert mm.particles.data["coords"]["x"][np.argmax(alpha_mm)] < x_shock  # behind it
 
 
 def test_restart_takes_the_steps_the_run_that_went_on_took(tmp_path):
-    """The last step is saved with the snapshot (``sph_last_dt``): the dt growth limit and
+    """The last step is saved with the snapshot (``last_dt``): SPH's dt growth limit and
     the Cullen & Dehnen switch's d(div v)/dt read it, so a restarted Sod run ends in the
     very state of the one that went on (bit for bit, measured)."""
     from test_io_cli import cli

@@ -552,6 +552,7 @@ class Lagrange(Simulation):
         return attrs
 
     def restore_attrs(self, attrs):
+        super().restore_attrs(attrs)
         self.records_version += 1  # the records were replaced
         if "fem_dt_stable" in attrs:
             self._dt_stable = float(attrs["fem_dt_stable"])

@@ -698,19 +698,6 @@ class SPH(Simulation):
         if "div_v_prev" in d.dtype.names:
             d["div_v_prev"]["value"] = d["div_v"]["value"]
 
-    def snapshot_attrs(self):
-        """Also the last step (``sph_last_dt``): the dt growth limit and the Cullen &
-        Dehnen switch read it, so that a restart takes the steps the run that went on
-        took (:meth:`restore_attrs`)."""
-        attrs = super().snapshot_attrs()
-        if self.last_dt is not None:
-            attrs["sph_last_dt"] = float(self.last_dt)
-        return attrs
-
-    def restore_attrs(self, attrs):
-        if "sph_last_dt" in attrs:
-            self.last_dt = float(attrs["sph_last_dt"])
-
     def update_horizon(self):
         """``horizon = 2h (1 + skin)`` of the present h: the search radius the neighbour
         list and the MPI exchange use.  Set from h after every step (not only when the
@@ -724,22 +711,17 @@ class SPH(Simulation):
             self._h_version += 1
             self._moved = True
         n_own = self.particles.n_own
-        # the step before this one: the Cullen & Dehnen switch's d(div v)/dt (0: none yet)
-        dt_prev = self.last_dt or 0.0
+        # kick_drift also takes the step before this one, for the Cullen & Dehnen switch's
+        # d(div v)/dt (0: none yet)
+        steps = (dt, self.last_dt or 0.0) if which == "kick_drift" else (dt,)
         if self.backend == "c":
             pv, pp = self._view(), self._cparams
             fn = getattr(self._lib, _C_PASSES[which])
-            if which == "kick_drift":
-                self._run(lambda b, e: fn(pv, pp, dt, dt_prev, b, e), n_own, cost=10.0)
-            else:
-                self._run(lambda b, e: fn(pv, pp, dt, b, e), n_own, cost=10.0)
+            self._run(lambda b, e: fn(pv, pp, *steps, b, e), n_own, cost=10.0)
         else:
             t0 = _time.perf_counter()
-            arr = self.particles.with_aliens
-            if which == "kick_drift":
-                _np_twin.kick_drift(arr, self.params, dt, n_own, dt_prev)
-            else:
-                _np_twin.kick(arr, self.params, dt, n_own)
+            fn = _np_twin.kick_drift if which == "kick_drift" else _np_twin.kick
+            fn(self.particles.with_aliens, self.params, *steps, n_own)
             self.timings["kernels"] += _time.perf_counter() - t0
 
     def wrap_periodic(self):

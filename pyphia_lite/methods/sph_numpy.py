@@ -354,7 +354,7 @@ def forces(arr, params, offsets, indices):
         set_tensor(arr, "stress_rate", dS)
 
 
-def kick_drift(arr, params, dt, n_own, dt_prev=0.0):
+def kick_drift(arr, params, dt, dt_prev, n_own):
     """Twin of ``pp_sph_kick_drift`` (``dt_prev``: the step before, for the Cullen &
     Dehnen switch; 0 on the first step)."""
     a = arr[:n_own]
@@ -386,7 +386,8 @@ def kick_drift(arr, params, dt, n_own, dt_prev=0.0):
             # Cullen & Dehnen (2010), as Price et al. (2018): alpha_loc from the rate of
             # compression, min(10 h^2 A / c^2, alpha_max), at least alpha_min
             vs = np.maximum(a["signal_speed"]["value"], c)
-            rate = (divv - a["div_v_prev"]["value"]) / dt_prev if dt_prev > 0 else 0.0 * divv
+            rate = ((divv - a["div_v_prev"]["value"]) / dt_prev if dt_prev > 0
+                    else np.zeros_like(divv))
             S = 10.0 * h * h * np.maximum(-rate, 0.0)
             with np.errstate(invalid="ignore", divide="ignore"):
                 loc = np.where(S <= 0.0, 0.0, np.where(S < params.alpha_max * c * c,
