@@ -169,3 +169,130 @@ void pp_cv_gradients(const pp_cv_grad *g, int64_t begin, int64_t end)
         }
     }
 }
+
+/* ---- mesh -> particles, fused (pp_cv_mtp; NumPy twin: convert.py _ParticleState.build) ---- */
+static inline void st(char *p, double v) { memcpy(p, &v, sizeof v); }
+
+/* the specific internal energy e(rho, p) of a stiffened-gas form (ideal gas: p_inf = 0) */
+static inline double energy_of(const pp_eos *e, double rho, double p)
+{
+    double g, pinf;
+    if (!pp_eos_stiffened(e, &g, &pinf)) return NAN;
+    return (p + g * pinf) / ((g - 1.0) * rho);
+}
+
+int64_t pp_cv_mtp_particles(const pp_cv_mtp *s, int64_t begin, int64_t end)
+{
+    const int dim = s->dim, nmat = s->nmat, N = s->npat, nv = s->nval;
+    const int64_t n = s->n;
+    int64_t cap = N;
+    if (s->extra_ptr)
+        for (int64_t c = begin; c < end; ++c) {
+            int64_t len = N + s->extra_ptr[c + 1] - s->extra_ptr[c];
+            if (len > cap) cap = len;
+        }
+    if (cap == 0) return 0;
+    /* per particle of the cell: index, material, offset[3], rho, u[3], e, w, m */
+    double *buf = malloc((size_t)(12 * cap) * sizeof(double));
+    int64_t *idx = malloc((size_t)cap * sizeof(int64_t));
+    if (!buf || !idx) { free(buf); free(idx); return -1; }
+    double *off = buf, *rho = buf + 3 * cap, *u = buf + 4 * cap, *e = buf + 7 * cap;
+    double *w = buf + 8 * cap, *m = buf + 9 * cap;
+    const double inv_dim = 1.0 / dim;
+    for (int64_t c = begin; c < end; ++c) {
+        int64_t np = 0;
+        const double *g = s->grad + c * dim * nv, *val = s->values + c * nv;
+        const int lv = s->level ? s->level[c] : 0;
+        for (int j = 0; j < N; ++j, ++np) {
+            idx[np] = c * N + j;
+            for (int a = 0; a < dim; ++a)
+                off[3 * np + a] = s->pattern ? s->sizes[c] * s->pattern[j * dim + a]
+                                             : s->offsets[(c * N + j) * dim + a];
+        }
+        if (s->extra_ptr)
+            for (int64_t x = s->extra_ptr[c]; x < s->extra_ptr[c + 1]; ++x, ++np) {
+                idx[np] = n * N + x;
+                for (int a = 0; a < dim; ++a) off[3 * np + a] = s->extra_off[x * dim + a];
+            }
+        double wsum[8] = {0}, gme[8] = {0}, mu[3] = {0.0, 0.0, 0.0}, kin = 0.0;
+        /* 1. reconstruction f_c + grad f . (r_p - r_c), lower order by level */
+        for (int64_t i = 0; i < np; ++i) {
+            int k = s->mat ? s->mat[idx[i]] : 0;
+            double dr = 0.0, dp = 0.0;
+            const double *o = off + 3 * i;
+            for (int a = 0; a < dim; ++a) {
+                dr += g[a * nv + k] * o[a];
+                dp += g[a * nv + nmat + dim] * o[a];
+            }
+            if (lv >= 2) dr = dp = 0.0;
+            rho[i] = val[k] + dr;
+            for (int d = 0; d < dim; ++d) {
+                double du = 0.0;
+                if (lv < 1)
+                    for (int a = 0; a < dim; ++a) du += g[a * nv + nmat + d] * o[a];
+                u[3 * i + d] = val[nmat + d] + du;
+            }
+            e[i] = energy_of(&s->eos[k], rho[i], val[nmat + dim] + dp);
+            w[i] = rho[i] * s->dV[c * nmat + k];
+            wsum[k] += w[i];
+        }
+        /* 2. masses: each material's mass in the cell shared by rho_p dV; momentum */
+        for (int64_t i = 0; i < np; ++i) {
+            int k = s->mat ? s->mat[idx[i]] : 0;
+            double ws = wsum[k] > 0.0 ? wsum[k] : 1.0;
+            m[i] = s->mass_k[c * nmat + k] / ws * w[i];
+            for (int d = 0; d < dim; ++d) mu[d] += m[i] * u[3 * i + d];
+        }
+        /* 3. velocities shifted to the cell's momentum; internal energy per material */
+        const double mr = s->m_rep[c];
+        double shift[3] = {0.0, 0.0, 0.0};
+        for (int d = 0; d < dim; ++d) shift[d] = (s->P_rep[c * dim + d] - mu[d]) / mr;
+        for (int64_t i = 0; i < np; ++i) {
+            int k = s->mat ? s->mat[idx[i]] : 0;
+            double v2 = 0.0;
+            for (int d = 0; d < dim; ++d) {
+                u[3 * i + d] += shift[d];
+                v2 += u[3 * i + d] * u[3 * i + d];
+            }
+            gme[k] += m[i] * e[i];
+            kin += 0.5 * m[i] * v2;
+        }
+        double es[8];
+        for (int k = 0; k < nmat; ++k) {
+            double mk = s->mass_k[c * nmat + k];
+            es[k] = (s->U_k[c * nmat + k] - gme[k]) / (mk > 0.0 ? mk : 1.0);
+        }
+        const double dK = (kin - s->K_rep[c]) / mr;
+        /* 4. the kinetic energy the velocities add comes out of e; EOS; the records */
+        int bad = 0;
+        for (int64_t i = 0; i < np; ++i) {
+            int k = s->mat ? s->mat[idx[i]] : 0;
+            double ei = e[i] + es[k] - dK, c2;
+            double pi = pp_eos_point(&s->eos[k], rho[i], ei, &c2);
+            double cs = sqrt(c2);
+            if (!(isfinite(ei) && rho[i] > 0.0 && m[i] > 0.0 && isfinite(cs) && cs > 0.0)
+                || (s->positive[k] && !(ei >= 0.0)))
+                bad = 1;
+            char *rec = s->base + idx[i] * s->stride;
+            memset(rec, 0, (size_t)s->stride);
+            int64_t id = idx[i];
+            memcpy(rec + s->off_id, &id, sizeof id);
+            int32_t km = k;
+            memcpy(rec + s->off_material, &km, sizeof km);
+            for (int a = 0; a < dim; ++a) {
+                st(rec + s->off_coords + 8 * a, s->centres[c * dim + a] + off[3 * i + a]);
+                st(rec + s->off_velocity + 8 * a, u[3 * i + a]);
+            }
+            st(rec + s->off_mass, m[i]);
+            st(rec + s->off_density, rho[i]);
+            st(rec + s->off_energy, ei);
+            st(rec + s->off_h, s->eta * pow(m[i] / rho[i], inv_dim));
+            st(rec + s->off_pressure, pi);
+            st(rec + s->off_cs, cs);
+        }
+        s->bad[c] = (int8_t)bad;
+    }
+    free(buf);
+    free(idx);
+    return 0;
+}

@@ -368,6 +368,55 @@ typedef struct {
     double *grad;
 } pp_cv_grad;
 void pp_cv_gradients(const pp_cv_grad *g, int64_t begin, int64_t end);
+/* The fused mesh -> particles kernel (convert.py: cells_to_particles, its NumPy twin
+ * _ParticleState.build): for the cells [begin, end), the reconstruction of every seed,
+ * the per-cell conservation fix-up and the SPH particle record, in one pass per cell.
+ * Particles of cell c: c*npat .. c*npat+npat-1, then n*npat + extra_ptr[c] ..
+ * n*npat + extra_ptr[c+1]-1.  Values per cell: (rho_k for nmat, u for dim, p).
+ * The records are written whole (zeros where not set): the first touch of a fresh
+ * buffer happens here, in the caller's threads.  bad[c] = 1 where a particle of c is
+ * inadmissible (not finite, rho, m or c_s not > 0, a negative energy). Returns -1
+ * when out of memory for a cell buffer. */
+typedef struct {
+    int32_t dim;
+    int32_t nmat;
+    int32_t npat;
+    int32_t nval;
+    int64_t n;
+    const double *pattern;
+    const double *sizes;
+    const double *offsets;
+    const double *centres;
+    const double *values;
+    const double *grad;
+    const int8_t *level;
+    const int32_t *mat;
+    const int64_t *extra_ptr;
+    const double *extra_off;
+    const double *dV;
+    const double *mass_k;
+    const double *U_k;
+    const double *m_rep;
+    const double *P_rep;
+    const double *K_rep;
+    pp_eos eos[8];
+    int32_t positive[8];
+    double eta;
+    char *base;
+    int64_t stride;
+    int64_t off_id;
+    int64_t off_coords;
+    int64_t off_velocity;
+    int64_t off_mass;
+    int64_t off_h;
+    int64_t off_density;
+    int64_t off_pressure;
+    int64_t off_cs;
+    int64_t off_energy;
+    int64_t off_material;
+    int8_t *bad;
+} pp_cv_mtp;
+int64_t pp_cv_mtp_particles(const pp_cv_mtp *s, int64_t begin, int64_t end);
 
 /* ---- lagsph.c: Lagrange mesh <-> SPH pair forces (coupling/lagrange_sph.py) ---- */
 /* Records of pair particles read in place (the dtype PAIR_DTYPE of lagrange_sph.py):

@@ -422,6 +422,56 @@ def test_conservation_to_round_off(kind, dim):
     assert rep2.kinetic_to_internal >= 0.0  # averaging velocities never adds kinetic energy
 
 
+def _assert_records_equal(a, b):
+    assert a.dtype == b.dtype and len(a) == len(b)
+    for name in a.dtype.names:
+        x, y = a[name], b[name]
+        for sub in (x.dtype.names or (None,)):
+            u, v = (x, y) if sub is None else (x[sub], y[sub])
+            scale = max(float(np.max(np.abs(v), initial=0.0)), 1e-300)
+            np.testing.assert_allclose(u, v, rtol=1e-10, atol=1e-12 * scale,
+                                       err_msg=f"{name}.{sub}")
+
+
+@pytest.mark.parametrize("kind,dim", [("box", 1), ("box", 2), ("box", 3), ("simplex", 2)])
+def test_mtp_fused_c_kernel_equals_numpy(kind, dim):
+    """pp_cv_mtp_particles == its NumPy twin (_ParticleState.build and the record
+    writes), record by record, including cells redone at lower order: the velocity is
+    strong against a low pressure, so some cells' reconstructed kinetic energy would
+    leave a negative internal energy."""
+    mesh = make_mesh(kind, dim, {1: 40, 2: 10, 3: 4}[dim])
+    rho, u, p = cell_averages(mesh)
+    u = 6.0 * u
+    p = 0.02 * p
+    got = {}
+    for backend in ("c", "numpy"):
+        got[backend] = cells_to_particles(cell_records(mesh, rho, u, p), EOS, mesh=mesh,
+                                          per_cell=2, backend=backend)
+    (pc, rc), (pn, rn) = got["c"], got["numpy"]
+    assert rc.counts == rn.counts
+    if kind == "box" and dim == 2:
+        assert rc.counts["cells_without_velocity_gradient"] > 0  # the lower-order path ran
+    assert rc.max_error < CONSERVED, str(rc)
+    _assert_records_equal(pc.data, pn.data)
+
+
+def test_mtp_fused_c_kernel_equals_numpy_with_three_materials():
+    """The same with mixed cells, extra particles of materials without a seed and
+    traces merged into their nearest particle (three_materials, two EOS kinds)."""
+    from pyphia_lite import scenes
+
+    euler = scenes.create("three_materials", n=12).first
+    mats = list(zip(euler.material_names, euler.eos))
+    got = {b: cells_to_particles(euler.cells.data, mats, per_cell=2, backend=b, min_volume=0.5)
+           for b in ("c", "numpy")}
+    (pc, rc), (pn, rn) = got["c"], got["numpy"]
+    assert rc.counts == rn.counts
+    assert rc.counts["mixed_cells"] > 0 and rc.counts["extra_particles"] > 0
+    assert rc.counts["traces_merged"] > 0
+    assert rc.max_error < CONSERVED, str(rc)
+    _assert_records_equal(pc.data, pn.data)
+
+
 def test_mixed_cells_conserve_every_material():
     """Three materials (two stiffened): per-material mass, momentum and energy kept."""
     from pyphia_lite import scenes

@@ -338,16 +338,22 @@ def _pairs_c(name, p, row_radius, mesh, nl, kernel_code, manager):
             s.length[a] = float(length[a])
     out = ffi.cast("double *", ffi.from_buffer(w))
     fn = getattr(lib, name)
+    _run_rows(lambda b, e: fn(s, out, b, e), mesh.n, 25.0 * max(len(w) / max(mesh.n, 1), 1.0),
+              manager, name)
+    return w
+
+
+def _run_rows(kernel, n, cost, manager, name):
+    """``kernel(begin, end)`` over the rows [0, n): one call, or disjoint ranges in the
+    task manager's threads; a negative status (a C buffer not allocated) is a
+    MemoryError naming the kernel."""
     manager = manager or _tasks.default()
-    cost = 25.0 * max(len(w) / max(mesh.n, 1), 1.0)
-    n = mesh.n
     if manager.threads == 1 or manager.task_count(n, cost) == 1:
-        status = [fn(s, out, 0, n)]
+        status = [kernel(0, n)]
     else:
-        status = manager.parallel_for(lambda b, e: fn(s, out, b, e), n, cost=cost)
+        status = manager.parallel_for(kernel, n, cost=cost)
     if any(st is not None and st < 0 for st in status):
         raise MemoryError(f"{name}: out of memory for a row buffer")
-    return w
 
 
 @dataclass
@@ -790,12 +796,7 @@ def cells_to_particles(cells, materials, *, mesh=None, per_cell=2, count=None, l
     rep_alpha /= rep_alpha.sum(axis=1, keepdims=True)
     nrep = represented.sum(axis=1)
     mixed = np.flatnonzero(nrep > 1)
-    cell_of = np.repeat(np.arange(n), N)
-    if pattern is not None:
-        off = (mesh.sizes[:, None, None] * pattern[None]).reshape(-1, dim)
-    else:
-        off = offsets.reshape(-1, dim)
-    mat = np.repeat(np.argmax(represented, axis=1), N)
+    mat = np.repeat(np.argmax(represented, axis=1).astype(np.int32), N) if nmat > 1 else None
     extra_cell, extra_mat, extra_off = [], [], []
     if len(mixed):
         normals = youngs_normals(alpha, mesh.centres, mesh.neighbourhood(backend=backend),
@@ -803,7 +804,9 @@ def cells_to_particles(cells, materials, *, mesh=None, per_cell=2, count=None, l
         simplices = mesh.simplices(mixed)
         const, regions = nested_dissection(simplices, normals,
                                            rep_alpha[mixed] * Vc[mixed, None])
-        pos = mesh.centres[mixed, None, :] + off.reshape(n, N, dim)[mixed]
+        seed_off = (mesh.sizes[mixed, None, None] * pattern[None] if pattern is not None
+                    else offsets[mixed])
+        pos = mesh.centres[mixed, None, :] + seed_off
         assigned = np.full((len(mixed), N), -1)
         for k in range(nmat):
             side = np.einsum("mpd,md->mp", pos, normals[:, k]) < const[:, k, None]
@@ -819,13 +822,9 @@ def cells_to_particles(cells, materials, *, mesh=None, per_cell=2, count=None, l
                 extra_cell.append(mixed[lonely])
                 extra_mat.append(np.full(int(lonely.sum()), k))
                 extra_off.append(cen - mesh.centres[mixed[lonely]])
-    if extra_cell:
-        cell_of = np.concatenate([cell_of] + extra_cell)
-        mat = np.concatenate([mat] + extra_mat)
-        off = np.concatenate([off] + extra_off)
-    group = cell_of * nmat + mat
-    count_g = np.bincount(group, minlength=n * nmat).reshape(n, nmat)
-    dV = (rep_alpha * Vc[:, None] / np.maximum(count_g, 1)).reshape(-1)[group]
+    seeds = _Seeds(n, N, dim, nmat, pattern, None if pattern is not None else offsets,
+                   mesh.sizes, mat, extra_cell, extra_mat, extra_off)
+    dV_k = rep_alpha * Vc[:, None] / np.maximum(seeds.counts(), 1)
 
     # 2. reconstruction: material densities, velocity, pressure
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -837,28 +836,254 @@ def cells_to_particles(cells, materials, *, mesh=None, per_cell=2, count=None, l
                        probes=probes, probe_scale=mesh.sizes if pattern is not None else None,
                        backend=backend, manager=manager)
     # 3. per-cell conservation, with lower order where a particle would be inadmissible
+    targets = _cell_targets(eoses, mass_k, represented, rho, mom, E, pres, alpha, arho, Vc)
     trace_k = (~represented) & (mass_k > 0)
-    part = _ParticleState(cell_of, mat, off, dV, group, n, nmat, eoses, pattern,
-                          mesh.sizes if pattern is not None else None)
+    params = params or SPHParameters()
+    eos = eoses[0] if nmat == 1 else MaterialEOS(list(zip(names, eoses)))
+    dtype = make_dtype(particle_fields(dim, params, eos) + [integer("material", np.int32)])
     level = np.zeros(n, dtype=np.int8)
-    state = None
+    if backend == "c" and _fused_eligible(eoses):
+        # the fused C kernel writes the records; NumPy reads them back only for traces
+        out, all_ok = _mtp_records_c(seeds, values, g, level, dV_k, targets, eoses, params,
+                                     mesh, dtype, manager)
+        state = None
+    else:
+        cell_of, mat_p, off = seeds.arrays()
+        part = _ParticleState(cell_of, mat_p, off, dV_k.reshape(-1)[cell_of * nmat + mat_p],
+                              cell_of * nmat + mat_p, n, nmat, eoses, pattern,
+                              mesh.sizes if pattern is not None else None)
+        for attempt in range(3):
+            state = part.build(values, g, level, targets)
+            bad_cells = np.unique(cell_of[~state["ok"]])
+            if len(bad_cells) == 0 or attempt == 2:
+                break
+            level[bad_cells] += 1
+        all_ok = bool(state["ok"].all())
+        out = Storage(dtype, seeds.P)
+    # 4. traces merged into the nearest particle of their material
+    d = out.data
+    merged = 0
+    if state is None and (trace_k.any() or not all_ok):
+        state = _state_of_records(d)  # the C kernel's particles, for NumPy's rare paths
+    if trace_k.any():
+        cell_of, mat_p, off = seeds.arrays()
+        merged, _ = _merge_traces(state, targets.U_k, trace_k, mesh.centres[cell_of] + off,
+                                  mat_p, mesh, mass_k, u_c, alpha, backend)
+    # 5. the SPH particles
+    if state is not None:  # NumPy-built, or read back for the traces: write the records
+        _write_particles(d, state, seeds, eoses, params, mesh, rho, pres,
+                         checked=merged == 0 and all_ok)
+    else:
+        _check_particles(d, [("pressure", d["pressure"]["value"])], seeds, mesh, rho, pres)
+    after = particle_totals(d, names)
+    report = ConversionReport(
+        "cells->particles", before, after,
+        -(after["kinetic"] - before["kinetic"]),
+        counts={"cells": n, "particles": len(d), "per_cell": N, "mixed_cells": len(mixed),
+                "extra_particles": seeds.n_extra,
+                "cells_without_velocity_gradient": int((level >= 1).sum()),
+                "cells_first_order": int((level >= 2).sum()), "traces_merged": merged})
+    return out, report
+
+
+class _Seeds:
+    """The particles of one mtp conversion by cell: ``N`` regular seeds per cell (cell c:
+    particles ``c N .. c N + N - 1``, offsets ``sizes[c] * pattern`` or ``offsets[c]``),
+    then the extra particles of mixed cells sorted by cell (``ptr``: CSR per cell)."""
+
+    def __init__(self, n, N, dim, nmat, pattern, offsets, sizes, mat, ecell, emat, eoff):
+        self.n, self.N, self.dim, self.nmat = n, N, dim, nmat
+        self.pattern, self.offsets, self.sizes, self.mat = pattern, offsets, sizes, mat
+        if ecell:
+            ec = np.concatenate(ecell)
+            order = np.argsort(ec, kind="stable")
+            self.ecell, self.emat = ec[order], np.concatenate(emat)[order].astype(np.int32)
+            self.eoff = np.concatenate(eoff)[order]
+        else:
+            self.ecell, self.emat = np.zeros(0, np.int64), np.zeros(0, np.int32)
+            self.eoff = np.zeros((0, dim))
+        self.ptr = np.concatenate([[0], np.cumsum(np.bincount(self.ecell, minlength=n))])
+
+    @property
+    def n_extra(self):
+        return len(self.ecell)
+
+    @property
+    def P(self):
+        return self.n * self.N + self.n_extra
+
+    def materials(self):
+        """The material of every particle, (P,) int32."""
+        if self.mat is None:
+            return np.zeros(self.P, dtype=np.int32)
+        return np.concatenate([self.mat, self.emat])
+
+    def counts(self):
+        """Particles of every (cell, material), (n, nmat)."""
+        if self.mat is None:
+            return np.full((self.n, 1), self.N)
+        out = (self.mat.reshape(self.n, self.N)[:, :, None] == np.arange(self.nmat)).sum(1)
+        np.add.at(out, (self.ecell, self.emat), 1)
+        return out
+
+    def cell_of(self, i):
+        """The cell of particle ``i``."""
+        i = int(i)
+        return i // self.N if i < self.n * self.N else int(self.ecell[i - self.n * self.N])
+
+    def arrays(self):
+        """``cell_of`` (P,), ``mat`` (P,), ``off`` (P, dim): every particle's cell,
+        material and offset from the cell centre (what the NumPy twin works on)."""
+        cell_of = np.concatenate([np.repeat(np.arange(self.n), self.N), self.ecell])
+        if self.pattern is not None:
+            off = (self.sizes[:, None, None] * self.pattern[None]).reshape(-1, self.dim)
+        else:
+            off = self.offsets.reshape(-1, self.dim)
+        return cell_of, self.materials(), np.concatenate([off, self.eoff])
+
+
+@dataclass
+class _Targets:
+    """Per cell, what the particles of the represented materials must sum to: mass
+    ``mass_k`` and internal energy ``U_rep`` per material (``U_k``: of every
+    material, traces too), mass ``m_rep``, momentum ``P_rep`` and kinetic energy
+    ``K_rep`` of the represented part, the velocity ``u_c``."""
+
+    mass_k: np.ndarray
+    U_k: np.ndarray
+    U_rep: np.ndarray
+    m_rep: np.ndarray
+    P_rep: np.ndarray
+    K_rep: np.ndarray
+    u_c: np.ndarray
+
+
+def _cell_targets(eoses, mass_k, represented, rho, mom, E, pres, alpha, arho, Vc):
+    """:class:`_Targets`; the cell's internal energy split isobarically among its
+    materials: :math:`\\alpha_k\\rho_k e_k(\\rho_k, p)` where defined, the mixture's
+    specific internal energy for traces without a volume of their own."""
+    m_rep = np.where(represented, mass_k, 0.0).sum(axis=1)
+    u_c = mom / rho[:, None]
+    U_cell = (E - 0.5 * (mom * mom).sum(axis=1) / rho) * Vc
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho_mat = np.where(alpha > 0, arho / np.where(alpha > 0, alpha, 1.0), 0.0)
+    m_cell = mass_k.sum(axis=1)
+    u_k = mass_k * (U_cell / m_cell)[:, None]
+    for i, eo in enumerate(eoses):
+        ok = (mass_k[:, i] > 0) & (rho_mat[:, i] > 0)
+        if ok.any():
+            with np.errstate(all="ignore"):
+                ek = eo.energy(rho_mat[ok, i], pres[ok])
+            good = np.isfinite(ek)
+            idx = np.flatnonzero(ok)[good]
+            u_k[idx, i] = mass_k[idx, i] * ek[good]
+    total_u = u_k.sum(axis=1)
+    frac_u = np.where((total_u > 0)[:, None], u_k / np.where(total_u > 0, total_u, 1.0)[:,
+                      None], mass_k / m_cell[:, None])
+    U_k = U_cell[:, None] * frac_u
+    return _Targets(mass_k, U_k, np.where(represented, U_k, 0.0), m_rep,
+                    m_rep[:, None] * u_c, 0.5 * m_rep * (u_c * u_c).sum(axis=1), u_c)
+
+
+def _fused_eligible(eoses):
+    """The fused C kernel evaluates e(rho, p) of the stiffened-gas forms (ideal and
+    stiffened gases: every Euler multi-material case) for up to 8 materials."""
+    from pyphia_lite.eos import eos_kind
+
+    kinds = (eos_kind("ideal_gas"), eos_kind("stiffened_gas"))
+    return len(eoses) <= 8 and all(getattr(eo, "c_kind", None) in kinds for eo in eoses)
+
+
+def _mtp_records_c(seeds, values, g, level, dV_k, t, eoses, params, mesh, dtype, manager):
+    """The particles by the fused kernel ``pp_cv_mtp_particles`` (``csrc/convert.c``),
+    written straight into a fresh Storage; ``level`` raised in place where a cell's
+    particles were inadmissible (at most twice).  Returns ``(storage, all admissible)``."""
+    from pyphia_lite._ffi import ffi, lib
+
+    out = Storage.empty(dtype, seeds.P)
+    d = out.data
+    keep = []
+
+    def ptr(a, ctype="double *", dt=float):
+        a = np.ascontiguousarray(a, dtype=dt)
+        keep.append(a)
+        return ffi.cast(ctype, ffi.from_buffer(a))
+
+    n, dim, nmat = seeds.n, seeds.dim, seeds.nmat
+    s = ffi.new("pp_cv_mtp *")
+    s.dim, s.nmat, s.npat, s.nval, s.n = dim, nmat, seeds.N, values.shape[1], n
+    if seeds.pattern is not None:
+        s.pattern, s.sizes = ptr(seeds.pattern), ptr(seeds.sizes)
+    else:
+        s.offsets = ptr(seeds.offsets)
+    s.centres, s.values, s.grad = ptr(mesh.centres), ptr(values), ptr(g)
+    s.level = ffi.cast("int8_t *", ffi.from_buffer(level))
+    if seeds.mat is not None:
+        s.mat = ptr(seeds.materials(), "int32_t *", np.int32)
+    if seeds.n_extra:
+        s.extra_ptr = ptr(seeds.ptr, "int64_t *", np.int64)
+        s.extra_off = ptr(seeds.eoff)
+    s.dV, s.mass_k, s.U_k = ptr(dV_k), ptr(t.mass_k), ptr(t.U_rep)
+    s.m_rep, s.P_rep, s.K_rep = ptr(t.m_rep), ptr(t.P_rep), ptr(t.K_rep)
+    for k, eo in enumerate(eoses):
+        c = eo.c_eos()
+        s.eos[k].kind = c["kind"]
+        s.eos[k].par = c["par"]
+        s.positive[k] = int(bool(getattr(eo, "positive_energy", True)))
+    s.eta = float(params.eta)
+    s.base = ffi.cast("char *", ffi.from_buffer(d, require_writable=True))
+    s.stride = d.dtype.itemsize
+    for name in ("id", "coords", "velocity", "mass", "density", "pressure", "energy",
+                 "material"):
+        setattr(s, f"off_{name}", d.dtype.fields[name][1])
+    s.off_h, s.off_cs = d.dtype.fields["smoothing_length"][1], d.dtype.fields["sound_speed"][1]
+    bad = np.zeros(n, dtype=np.int8)
+    s.bad = ffi.cast("int8_t *", ffi.from_buffer(bad))
     for attempt in range(3):
-        state = part.build(values, g, level, mass_k, represented, trace_k, rho, mom, E, pres,
-                           alpha, arho, Vc)
-        bad_cells = np.unique(cell_of[~state["ok"]])
+        _run_rows(lambda b, e: lib.pp_cv_mtp_particles(s, b, e), n,
+                  40.0 * max(seeds.P / max(n, 1), 1.0), manager, "pp_cv_mtp_particles")
+        bad_cells = np.flatnonzero(bad)
         if len(bad_cells) == 0 or attempt == 2:
             break
         level[bad_cells] += 1
-    # 4. traces merged into the nearest particle of their material
+    out._next_id = seeds.P
+    return out, len(bad_cells) == 0
+
+
+def _state_of_records(d):
+    """``m, v, e, rho`` of particle records, as the NumPy twin's state (copies)."""
+    return {"m": _scalar(d, "mass").copy(), "v": _vector(d, "velocity"),
+            "e": _scalar(d, "energy").copy(), "rho": _scalar(d, "density").copy()}
+
+
+def _each(eoses, mat, method, a, b):
+    """``eos.<method>(a, b)`` of every particle by its own material's EOS."""
+    if len(eoses) == 1:
+        return getattr(eoses[0], method)(a, b)
+    out = np.empty(len(a))
+    for i, eo in enumerate(eoses):
+        s = mat == i
+        out[s] = getattr(eo, method)(a[s], b[s])
+    return out
+
+
+def _check_particles(d, check, seeds, mesh, rho, pres):
+    for name, vals in check:
+        bad = np.flatnonzero(~np.isfinite(vals))
+        if len(bad):
+            c = seeds.cell_of(bad[0])
+            raise InputError(f"cell {c} at {mesh.centres[c].tolist()} converts into a particle "
+                             f"with {name} {float(vals[bad[0]])!r}: its state (density "
+                             f"{rho[c]:.6g}, pressure {pres[c]:.6g}) is not one its "
+                             "materials' EOS accept")
+
+
+def _write_particles(d, state, seeds, eoses, params, mesh, rho, pres, checked):
+    """The SPH particle records from the state (NumPy twin's path, and after traces)."""
+    cell_of, mat, off = seeds.arrays()
+    dim = seeds.dim
     x = mesh.centres[cell_of] + off
-    merged, _ = _merge_traces(state, trace_k, x, mat, mesh, mass_k, u_c, alpha, backend)
-    # 5. the SPH particles
-    params = params or SPHParameters()
-    eos = eoses[0] if nmat == 1 else MaterialEOS(list(zip(names, eoses)))
-    fields = particle_fields(dim, params, eos) + [integer("material", np.int32)]
-    out = Storage(make_dtype(fields), len(cell_of))
-    d = out.data
-    d["id"] = np.arange(len(cell_of))
+    d["id"] = np.arange(len(d))
     for k, ax in enumerate(AXES[:dim]):
         d["coords"][ax] = x[:, k]
         d["velocity"][ax] = state["v"][:, k]
@@ -868,32 +1093,16 @@ def cells_to_particles(cells, materials, *, mesh=None, per_cell=2, count=None, l
     d["material"] = mat
     d["smoothing_length"]["value"] = params.eta * (state["m"] / state["rho"]) ** (1.0 / dim)
     with np.errstate(invalid="ignore"):
-        out_p = part.each("pressure", state["rho"], state["e"])
+        out_p = _each(eoses, mat, "pressure", state["rho"], state["e"])
         # build() checked m, rho, e and the sound speed of admissible particles already
-        checked = merged == 0 and bool(state["ok"].all())
-        out_c = state["cs"] if checked else part.each("sound_speed", state["rho"], state["e"])
+        out_c = state["cs"] if checked else _each(eoses, mat, "sound_speed", state["rho"],
+                                                  state["e"])
     check = [("pressure", out_p)] if checked else [
         ("mass", state["m"]), ("density", state["rho"]), ("energy", state["e"]),
         ("pressure", out_p), ("sound_speed", out_c)]
-    for name, vals in check:
-        bad = np.flatnonzero(~np.isfinite(vals))
-        if len(bad):
-            c = int(cell_of[bad[0]])
-            raise InputError(f"cell {c} at {mesh.centres[c].tolist()} converts into a particle "
-                             f"with {name} {float(vals[bad[0]])!r}: its state (density "
-                             f"{rho[c]:.6g}, pressure {pres[c]:.6g}) is not one its "
-                             "materials' EOS accept")
+    _check_particles(d, check, seeds, mesh, rho, pres)
     d["pressure"]["value"] = out_p
     d["sound_speed"]["value"] = out_c
-    after = _totals(state["m"], state["v"], state["e"], mat if nmat > 1 else None, names)
-    report = ConversionReport(
-        "cells->particles", before, after,
-        -(after["kinetic"] - before["kinetic"]),
-        counts={"cells": n, "particles": len(d), "per_cell": N, "mixed_cells": len(mixed),
-                "extra_particles": int(sum(len(c) for c in extra_cell)),
-                "cells_without_velocity_gradient": int((level >= 1).sum()),
-                "cells_first_order": int((level >= 2).sum()), "traces_merged": merged})
-    return out, report
 
 
 def _totals_of_state(arho, mom, E, Vc, names):
@@ -912,8 +1121,9 @@ def _totals_of_state(arho, mom, E, Vc, names):
 
 
 class _ParticleState:
-    """The particles of one mtp conversion before the traces: values from the cells'
-    reconstruction, then the per-cell conservation (see the module docstring, step 3)."""
+    """The NumPy twin of ``pp_cv_mtp_particles``: the particles of one mtp conversion
+    before the traces, values from the cells' reconstruction, then the per-cell
+    conservation (see the module docstring, step 3)."""
 
     def __init__(self, cell_of, mat, off, dV, group, n, nmat, eoses, pattern=None, sizes=None):
         self.cell_of, self.mat, self.off, self.dV = cell_of, mat, off, dV
@@ -941,13 +1151,7 @@ class _ParticleState:
 
     def each(self, method, a, b):
         """``eos.<method>(a, b)`` of every particle by its own material's EOS."""
-        if self.nmat == 1:
-            return getattr(self.eoses[0], method)(a, b)
-        out = np.empty(len(a))
-        for i, eo in enumerate(self.eoses):
-            s = self.mat == i
-            out[s] = getattr(eo, method)(a[s], b[s])
-        return out
+        return _each(self.eoses, self.mat, method, a, b)
 
     def _gsum(self, w):
         return np.bincount(self.group, weights=w, minlength=self.n * self.nmat).reshape(
@@ -956,8 +1160,7 @@ class _ParticleState:
     def _csum(self, w):
         return np.bincount(self.cell_of, weights=w, minlength=self.n)
 
-    def build(self, values, g, level, mass_k, represented, trace_k, rho, mom, E, pres, alpha,
-              arho, Vc):
+    def build(self, values, g, level, t):
         c, k, off = self.cell_of, self.mat, self.off
         nmat, dim = self.nmat, off.shape[1]
         dvals = self.increments(g)  # gradient increments of every value at every particle
@@ -978,48 +1181,23 @@ class _ParticleState:
         # masses: each material's mass in the cell, shared by rho_p dV
         w = rho_p * self.dV
         wsum = self._gsum(w)
-        m_p = (mass_k / np.where(wsum > 0, wsum, 1.0)).reshape(-1)[self.group] * w
-        # the represented part of the cell (traces go to other particles)
-        m_rep = np.where(represented, mass_k, 0.0).sum(axis=1)
-        u_c = mom / rho[:, None]
-        P_rep = m_rep[:, None] * u_c
+        m_p = (t.mass_k / np.where(wsum > 0, wsum, 1.0)).reshape(-1)[self.group] * w
         v_p = u_p.copy()
         for dd in range(dim):
-            v_p[:, dd] += ((P_rep[:, dd] - self._csum(m_p * u_p[:, dd])) / m_rep)[c]
-        # internal energies: the isobaric split of the cell's internal energy
-        U_cell = (E - 0.5 * (mom * mom).sum(axis=1) / rho) * Vc
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rho_mat = np.where(alpha > 0, arho / np.where(alpha > 0, alpha, 1.0), 0.0)
-        # each material's share: alpha_k rho_k e_k(rho_k, p) where that is defined, the
-        # mixture's specific internal energy for traces without a volume of their own
-        m_cell = mass_k.sum(axis=1)
-        u_k = mass_k * (U_cell / m_cell)[:, None]
-        for i, eo in enumerate(self.eoses):
-            ok = (mass_k[:, i] > 0) & (rho_mat[:, i] > 0)
-            if ok.any():
-                with np.errstate(all="ignore"):
-                    ek = eo.energy(rho_mat[ok, i], pres[ok])
-                good = np.isfinite(ek)
-                idx = np.flatnonzero(ok)[good]
-                u_k[idx, i] = mass_k[idx, i] * ek[good]
-        total_u = u_k.sum(axis=1)
-        frac_u = np.where((total_u > 0)[:, None], u_k / np.where(total_u > 0, total_u, 1.0)[:,
-                          None], mass_k / m_cell[:, None])
-        U_k = U_cell[:, None] * frac_u  # internal energy of each material in the cell
-        shift = (np.where(represented, U_k, 0.0) - self._gsum(m_p * e_p)) / np.where(
-            mass_k > 0, mass_k, 1.0)
+            v_p[:, dd] += ((t.P_rep[:, dd] - self._csum(m_p * u_p[:, dd])) / t.m_rep)[c]
+        # internal energies shifted per material to the cell's isobaric split
+        shift = (t.U_rep - self._gsum(m_p * e_p)) / np.where(t.mass_k > 0, t.mass_k, 1.0)
         e_p = e_p + shift.reshape(-1)[self.group]
         # the kinetic energy the reconstructed velocities add comes out of the internal one
-        dK = self._csum(0.5 * m_p * (v_p * v_p).sum(axis=1)) - \
-            0.5 * m_rep * (u_c * u_c).sum(axis=1)
-        e_p = e_p - (dK / m_rep)[c]
+        dK = self._csum(0.5 * m_p * (v_p * v_p).sum(axis=1)) - t.K_rep
+        e_p = e_p - (dK / t.m_rep)[c]
         with np.errstate(invalid="ignore"):
             cs = self.each("sound_speed", rho_p, e_p)
         ok = np.isfinite(e_p) & (rho_p > 0) & (m_p > 0) & np.isfinite(cs) & (cs > 0)
         positive = np.array([getattr(eo, "positive_energy", True) for eo in self.eoses])
         if positive.any():
             ok &= (e_p >= 0) | ~positive[k]
-        return {"m": m_p, "v": v_p, "e": e_p, "rho": rho_p, "ok": ok, "cs": cs, "U_k": U_k}
+        return {"m": m_p, "v": v_p, "e": e_p, "rho": rho_p, "ok": ok, "cs": cs}
 
 
 def _nearest(points, queries, radius, backend):
@@ -1045,7 +1223,7 @@ def _nearest(points, queries, radius, backend):
     return out
 
 
-def _merge_traces(state, trace_k, x, mat, mesh, mass_k, u_c, alpha, backend):
+def _merge_traces(state, U_k, trace_k, x, mat, mesh, mass_k, u_c, alpha, backend):
     """Give each trace (cell, material) to the nearest particle of its material: its mass,
     momentum, internal and kinetic energy and volume; the kinetic energy lost by merging
     velocities becomes internal energy.  Returns the number of traces and that energy."""
@@ -1061,7 +1239,7 @@ def _merge_traces(state, trace_k, x, mat, mesh, mass_k, u_c, alpha, backend):
     m, v, e, rho = state["m"], state["v"], state["e"], state["rho"]
     dm = mass_k[tc, tk]
     du = u_c[tc]
-    dE = state["U_k"][tc, tk] + 0.5 * dm * (du * du).sum(axis=1)
+    dE = U_k[tc, tk] + 0.5 * dm * (du * du).sum(axis=1)
     dV = alpha[tc, tk] * mesh.volumes[tc]
     ids = np.unique(recv)
     kin0 = 0.5 * m[ids] * (v[ids] * v[ids]).sum(axis=1)

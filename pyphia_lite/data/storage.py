@@ -125,7 +125,6 @@ class Storage:
         self._n = n
         self._n_alien = 0
         self._next_id = 0
-        self.aliens = _Aliens(self)
         if data is not None:
             self._buf[:n] = data
             if "id" in dtype.names and n:
@@ -136,6 +135,24 @@ class Storage:
         elif "id" in dtype.names:
             self._buf["id"][:n] = np.arange(n)
             self._next_id = n
+
+    @classmethod
+    def empty(cls, dtype, n):
+        """``n`` own elements whose records are NOT initialised (not even the ids): for a
+        kernel that writes every byte of every record itself, so that the first touch
+        of the fresh pages happens there (in its threads) and not in a zero fill."""
+        out = cls(dtype, 0)
+        out._buf = np.empty(max(int(n), 1), dtype=out.dtype)
+        out._n = int(n)
+        out._next_id = int(n) if "id" in out.dtype.names else 0
+        return out
+
+    @property
+    def aliens(self):
+        """The aliens (:class:`_Aliens`: ``set``, ``append``, ``resize``, ``clear``,
+        ``data``); a fresh handle on each access, so that a Storage holds no reference
+        cycle and its buffer is freed as soon as it is unreferenced."""
+        return _Aliens(self)
 
     # ---- views ---------------------------------------------------------------
     @property
