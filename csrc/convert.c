@@ -198,7 +198,6 @@ int64_t pp_cv_mtp_particles(const pp_cv_mtp *s, int64_t begin, int64_t end)
     if (!buf || !idx) { free(buf); free(idx); return -1; }
     double *off = buf, *rho = buf + 3 * cap, *u = buf + 4 * cap, *e = buf + 7 * cap;
     double *w = buf + 8 * cap, *m = buf + 9 * cap;
-    const double inv_dim = 1.0 / dim;
     for (int64_t c = begin; c < end; ++c) {
         int64_t np = 0;
         const double *g = s->grad + c * dim * nv, *val = s->values + c * nv;
@@ -265,6 +264,9 @@ int64_t pp_cv_mtp_particles(const pp_cv_mtp *s, int64_t begin, int64_t end)
         const double dK = (kin - s->K_rep[c]) / mr;
         /* 4. the kinetic energy the velocities add comes out of e; EOS; the records */
         int bad = 0;
+        double *sum = s->sums ? s->sums + c * (nmat + dim + 2) : NULL;
+        if (sum)
+            for (int q = 0; q < nmat + dim + 2; ++q) sum[q] = 0.0;
         for (int64_t i = 0; i < np; ++i) {
             int k = s->mat ? s->mat[idx[i]] : 0;
             double ei = e[i] + es[k] - dK, c2;
@@ -286,9 +288,20 @@ int64_t pp_cv_mtp_particles(const pp_cv_mtp *s, int64_t begin, int64_t end)
             st(rec + s->off_mass, m[i]);
             st(rec + s->off_density, rho[i]);
             st(rec + s->off_energy, ei);
-            st(rec + s->off_h, s->eta * pow(m[i] / rho[i], inv_dim));
+            double vol = m[i] / rho[i];
+            st(rec + s->off_h, s->eta * (dim == 1 ? vol : dim == 2 ? sqrt(vol) : cbrt(vol)));
             st(rec + s->off_pressure, pi);
             st(rec + s->off_cs, cs);
+            if (sum) {
+                double v2 = 0.0;
+                sum[k] += m[i];
+                for (int d = 0; d < dim; ++d) {
+                    sum[nmat + d] += m[i] * u[3 * i + d];
+                    v2 += u[3 * i + d] * u[3 * i + d];
+                }
+                sum[nmat + dim] += 0.5 * m[i] * v2;
+                sum[nmat + dim + 1] += m[i] * ei;
+            }
         }
         s->bad[c] = (int8_t)bad;
     }

@@ -375,8 +375,10 @@ void pp_cv_gradients(const pp_cv_grad *g, int64_t begin, int64_t end);
  * n*npat + extra_ptr[c+1]-1.  Values per cell: (rho_k for nmat, u for dim, p).
  * The records are written whole (zeros where not set): the first touch of a fresh
  * buffer happens here, in the caller's threads.  bad[c] = 1 where a particle of c is
- * inadmissible (not finite, rho, m or c_s not > 0, a negative energy). Returns -1
- * when out of memory for a cell buffer. */
+ * inadmissible (not finite, rho, m or c_s not > 0, a negative energy); sums (n, nmat +
+ * dim + 2), when not NULL: per cell the particles' mass per material, momentum,
+ * kinetic and internal energy (the report's totals).  Returns -1 when out of memory
+ * for a cell buffer. */
 typedef struct {
     int32_t dim;
     int32_t nmat;
@@ -415,6 +417,7 @@ typedef struct {
     int64_t off_energy;
     int64_t off_material;
     int8_t *bad;
+    double *sums;
 } pp_cv_mtp;
 int64_t pp_cv_mtp_particles(const pp_cv_mtp *s, int64_t begin, int64_t end);
 

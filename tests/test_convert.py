@@ -452,6 +452,8 @@ def test_mtp_fused_c_kernel_equals_numpy(kind, dim):
     if kind == "box" and dim == 2:
         assert rc.counts["cells_without_velocity_gradient"] > 0  # the lower-order path ran
     assert rc.max_error < CONSERVED, str(rc)
+    for key, value in rn.after.items():  # the kernel's sums == the totals of the records
+        assert rc.after[key] == pytest.approx(value, rel=1e-12, abs=1e-14), key
     _assert_records_equal(pc.data, pn.data)
 
 
@@ -469,6 +471,8 @@ def test_mtp_fused_c_kernel_equals_numpy_with_three_materials():
     assert rc.counts["mixed_cells"] > 0 and rc.counts["extra_particles"] > 0
     assert rc.counts["traces_merged"] > 0
     assert rc.max_error < CONSERVED, str(rc)
+    for key, value in rn.after.items():  # the kernel's sums == the totals of the records
+        assert rc.after[key] == pytest.approx(value, rel=1e-12, abs=1e-14), key
     _assert_records_equal(pc.data, pn.data)
 
 

@@ -256,3 +256,29 @@ def test_empty_storage_kernels():
     s = Storage(make_dtype([scalar("mass"), vector("velocity", 2)]), 0)
     assert kinetic_energy(s) == 0.0
     axpy(s, "velocity", "velocity", 1.0)
+
+
+def test_empty_storage_takes_records_written_in_place():
+    """Storage.empty: n own records, fresh ids after them, NumPy's huge-page switch
+    restored; a Storage holds no reference cycle, so its buffer is freed with it."""
+    import gc
+    import weakref
+
+    from pyphia_lite.data.storage import _set_madvise_hugepage
+
+    before = _set_madvise_hugepage(True)
+    s = Storage.empty(make_dtype([integer("id"), scalar("mass")]), 5, hugepages=False)
+    assert _set_madvise_hugepage(before) is True  # restored after the allocation
+    assert len(s) == 5 and s.data.flags.c_contiguous
+    s.data["id"] = np.arange(5)
+    s.append(s.data[:2])
+    assert s.data["id"].tolist() == [0, 1, 2, 3, 4, 5, 6]
+    s.aliens.set(s.data[:3])
+    assert len(s.aliens) == 3 and s.with_aliens.shape == (10,)
+    gc.disable()
+    try:
+        ref = weakref.ref(s)
+        del s
+        assert ref() is None  # freed by reference counting alone
+    finally:
+        gc.enable()

@@ -844,8 +844,8 @@ def cells_to_particles(cells, materials, *, mesh=None, per_cell=2, count=None, l
     level = np.zeros(n, dtype=np.int8)
     if backend == "c" and _fused_eligible(eoses):
         # the fused C kernel writes the records; NumPy reads them back only for traces
-        out, all_ok = _mtp_records_c(seeds, values, g, level, dV_k, targets, eoses, params,
-                                     mesh, dtype, manager)
+        out, all_ok, sums = _mtp_records_c(seeds, values, g, level, dV_k, targets, eoses,
+                                           params, mesh, dtype, manager)
         state = None
     else:
         cell_of, mat_p, off = seeds.arrays()
@@ -858,7 +858,7 @@ def cells_to_particles(cells, materials, *, mesh=None, per_cell=2, count=None, l
             if len(bad_cells) == 0 or attempt == 2:
                 break
             level[bad_cells] += 1
-        all_ok = bool(state["ok"].all())
+        all_ok, sums = bool(state["ok"].all()), None
         out = Storage(dtype, seeds.P)
     # 4. traces merged into the nearest particle of their material
     d = out.data
@@ -875,7 +875,11 @@ def cells_to_particles(cells, materials, *, mesh=None, per_cell=2, count=None, l
                          checked=merged == 0 and all_ok)
     else:
         _check_particles(d, [("pressure", d["pressure"]["value"])], seeds, mesh, rho, pres)
-    after = particle_totals(d, names)
+    if state is not None:
+        after = _totals(state["m"], state["v"], state["e"], seeds.materials() if nmat > 1
+                        else None, names)
+    else:
+        after = _totals_of_sums(sums, names, dim)
     report = ConversionReport(
         "cells->particles", before, after,
         -(after["kinetic"] - before["kinetic"]),
@@ -997,10 +1001,12 @@ def _fused_eligible(eoses):
 def _mtp_records_c(seeds, values, g, level, dV_k, t, eoses, params, mesh, dtype, manager):
     """The particles by the fused kernel ``pp_cv_mtp_particles`` (``csrc/convert.c``),
     written straight into a fresh Storage; ``level`` raised in place where a cell's
-    particles were inadmissible (at most twice).  Returns ``(storage, all admissible)``."""
+    particles were inadmissible (at most twice).  Returns ``(storage, all admissible,
+    sums)``, ``sums`` the particles' mass per material, momentum, kinetic and internal
+    energy (the kernel's per-cell sums, added)."""
     from pyphia_lite._ffi import ffi, lib
 
-    out = Storage.empty(dtype, seeds.P)
+    out = Storage.empty(dtype, seeds.P, hugepages=False)  # no compaction stalls
     d = out.data
     keep = []
 
@@ -1039,6 +1045,8 @@ def _mtp_records_c(seeds, values, g, level, dV_k, t, eoses, params, mesh, dtype,
     s.off_h, s.off_cs = d.dtype.fields["smoothing_length"][1], d.dtype.fields["sound_speed"][1]
     bad = np.zeros(n, dtype=np.int8)
     s.bad = ffi.cast("int8_t *", ffi.from_buffer(bad))
+    sums = np.empty((n, nmat + dim + 2))
+    s.sums = ffi.cast("double *", ffi.from_buffer(sums))
     for attempt in range(3):
         _run_rows(lambda b, e: lib.pp_cv_mtp_particles(s, b, e), n,
                   40.0 * max(seeds.P / max(n, 1), 1.0), manager, "pp_cv_mtp_particles")
@@ -1047,7 +1055,22 @@ def _mtp_records_c(seeds, values, g, level, dV_k, t, eoses, params, mesh, dtype,
             break
         level[bad_cells] += 1
     out._next_id = seeds.P
-    return out, len(bad_cells) == 0
+    return out, len(bad_cells) == 0, sums.sum(axis=0)
+
+
+def _totals_of_sums(sums, names, dim):
+    """The totals of :func:`_totals` from the particles' sums (mass per material,
+    momentum, kinetic and internal energy)."""
+    nmat = len(names)
+    out = {"mass": float(sums[:nmat].sum())}
+    if nmat > 1:
+        for k, name in enumerate(names):
+            out[f"mass_{name}"] = float(sums[k])
+    for d, a in enumerate(AXES[:dim]):
+        out[f"momentum_{a}"] = float(sums[nmat + d])
+    kin, internal = float(sums[nmat + dim]), float(sums[nmat + dim + 1])
+    out.update(energy=kin + internal, kinetic=kin, internal=internal)
+    return out
 
 
 def _state_of_records(d):

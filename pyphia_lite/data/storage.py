@@ -38,6 +38,36 @@ def _as_dtype(dtype):
     return dtype
 
 
+def _set_madvise_hugepage(enabled):
+    """NumPy's runtime switch of its huge-page advice (numpy >= 1.20); returns the
+    previous setting, or None where this NumPy has no switch."""
+    try:
+        from numpy._core.multiarray import _set_madvise_hugepage as switch
+    except ImportError:
+        try:
+            from numpy.core.multiarray import _set_madvise_hugepage as switch
+        except ImportError:
+            return None
+    return switch(bool(enabled))
+
+
+class _hugepage_advice:
+    """NumPy's huge-page advice for new buffers set to ``enabled`` inside the block
+    (``None``: unchanged)."""
+
+    def __init__(self, enabled):
+        self.enabled, self.previous = enabled, None
+
+    def __enter__(self):
+        if self.enabled is not None:
+            self.previous = _set_madvise_hugepage(self.enabled)
+
+    def __exit__(self, *exc):
+        if self.previous is not None:
+            _set_madvise_hugepage(self.previous)
+        return False
+
+
 class _Aliens:
     """The alien elements of a :class:`Storage`: same dtype, stored after the own ones."""
 
@@ -137,12 +167,20 @@ class Storage:
             self._next_id = n
 
     @classmethod
-    def empty(cls, dtype, n):
+    def empty(cls, dtype, n, *, hugepages=None):
         """``n`` own elements whose records are NOT initialised (not even the ids): for a
         kernel that writes every byte of every record itself, so that the first touch
-        of the fresh pages happens there (in its threads) and not in a zero fill."""
+        of the fresh pages happens there (in its threads) and not in a zero fill.
+
+        ``hugepages=False`` allocates without NumPy's ``madvise(MADV_HUGEPAGE)`` (its
+        runtime switch, restored after): on a host whose transparent huge pages
+        defragment on madvise, a fresh madvised buffer of hundreds of MB stalls in
+        direct compaction at its first touch (benchmarks/results/coupling.md
+        measures both); ``None`` keeps NumPy's setting."""
+        with _hugepage_advice(hugepages):
+            buf = np.empty(max(int(n), 1), dtype=_as_dtype(dtype))
         out = cls(dtype, 0)
-        out._buf = np.empty(max(int(n), 1), dtype=out.dtype)
+        out._buf = buf
         out._n = int(n)
         out._next_id = int(n) if "id" in out.dtype.names else 0
         return out
