@@ -118,11 +118,15 @@ def main(argv=None):
     xp = np.stack([p["coords"]["x"], p["coords"]["y"]], axis=1)
     rp = SUPPORT * p["smoothing_length"]["value"]
     times = {"mtp": np.inf, "ptm": np.inf, "list_particles": np.inf, "list_cells": np.inf,
-             "records": np.inf}
+             "records": np.inf, "records_mtp": np.inf}
 
     def records():  # the output records alone: a fresh Storage of P SPH particles
         state["records"] = Storage(p.dtype, len(p))
         state.pop("records")
+
+    def records_mtp():  # the way mtp allocates them: no huge-page advice, first touch
+        r = Storage.empty(p.dtype, len(p), hugepages=False)
+        r.data.view(np.uint8).fill(0)
     for _ in range(args.repeat):  # in turns: a disturbance hits all alike
         times["list_particles"] = min(times["list_particles"],
                                       best(lambda: neighbor_list(xp, rp), 1))
@@ -131,6 +135,7 @@ def main(argv=None):
         times["list_cells"] = min(times["list_cells"],
                                   best(lambda: neighbor_list(mesh.centres, 1.2 / n), 1))
         times["records"] = min(times["records"], best(records, 1))
+        times["records_mtp"] = min(times["records_mtp"], best(records_mtp, 1))
     nl = neighbor_list(xp, rp)
     load1 = load()
     N, P = n * n, len(p)
@@ -153,13 +158,16 @@ def main(argv=None):
         f"of the {N:.3g} cell centres at 1.2 cell sizes (face neighbours): "
         f"{times['list_cells']:.3f} s.",
         "",
-        f"Of mtp's time, allocating its {P:.3g} output records ({p.dtype.itemsize} B each, "
-        f"{P * p.dtype.itemsize / 1e6:.0f} MB: `Storage(dtype, {P:.3g})`, which first-touches "
-        f"the fresh pages) takes {times['records']:.3f} s alone "
-        f"({times['records'] / times['list_particles']:.2f} x the particle list); numpy "
-        f"asks for transparent huge pages (`NUMPY_MADVISE_HUGEPAGE`="
-        f"{os.environ.get('NUMPY_MADVISE_HUGEPAGE', 'unset: 1')}), which on this host "
-        "(THP defrag=madvise) stall in direct compaction.",
+        f"The {P:.3g} output records ({p.dtype.itemsize} B each, "
+        f"{P * p.dtype.itemsize / 1e6:.0f} MB): a zero-filled `Storage(dtype, {P:.3g})` "
+        f"with NumPy's transparent-huge-page advice (`NUMPY_MADVISE_HUGEPAGE`="
+        f"{os.environ.get('NUMPY_MADVISE_HUGEPAGE', 'unset: 1')}) takes "
+        f"{times['records']:.3f} s alone ({times['records'] / times['list_particles']:.2f} x "
+        "the particle list): on this host (THP defrag=madvise) the advised fresh pages "
+        "stall in direct compaction.  mtp allocates them with `Storage.empty(dtype, P, "
+        "hugepages=False)` and first-touches them in its threaded kernel; that "
+        f"allocation and a one-thread zero fill take {times['records_mtp']:.3f} s "
+        f"({times['records_mtp'] / times['list_particles']:.2f} x the list).",
         "",
         "| direction | time [s] | / particle list (bar: <= 3) | elements/s | "
         "conservation (max rel.) |",
@@ -173,10 +181,11 @@ def main(argv=None):
     lines += [
         "",
         f"The 3x bar: {'met in both directions' if not over else 'not met by ' + ', '.join(over)}"
-        " in this run. What the time is spent on (cProfile at 1e6 cells): mtp -- the output "
-        "records (allocation, above, and a dozen strided field writes into them), the "
-        "C least-squares gradients, and some thirty NumPy passes over the 4e6 particles "
-        "(reconstruction, per-cell conservation, EOS calls, admissibility); ptm -- the "
+        " in this run. What the time is spent on (cProfile at 1e6 cells): mtp -- the C "
+        "least-squares gradients and the fused kernel `pp_cv_mtp_particles` (threaded: "
+        "reconstruction, per-cell conservation, EOS, admissibility and the records in one "
+        "pass per cell, its first touch of the fresh records included), the mesh's "
+        "stencil and O(cells) NumPy; ptm -- the "
         "cell-particle pair search and kernel weights (C, threaded: the larger part), the "
         "sparse products of the shares and the cell records.  Both ratios move with the "
         "host's load, which slows the conversions and the particle list unequally.",

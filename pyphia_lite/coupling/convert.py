@@ -605,8 +605,9 @@ def particles_to_cells(particles, mesh, materials, *, variant="conservative", ke
         xi = frac @ np.array([1.0 / (g - 1.0) for g, _ in gp])
         eta = frac @ np.array([g * pi / (g - 1.0) for g, pi in gp])
         pres = (rho_e - eta) / xi
-    cells = Storage(make_dtype(cell_fields(dim, names)), mesh.n)
+    cells = Storage.empty(make_dtype(cell_fields(dim, names)), mesh.n, hugepages=False)
     d = cells.data
+    d.view(np.uint8)[...] = 0  # the fields not set below (first touch without stalls)
     d["id"] = np.arange(mesh.n)
     for k, a_ in enumerate(AXES[:dim]):
         d["coords"][a_] = mesh.centres[:, k]
