@@ -65,6 +65,15 @@ def test_set_name_clash_is_an_error():
         Coupled({"a": a, "b": scenes.create("riemann", method="fvm", n=20)})
 
 
+def test_switched_run_as_a_member_is_a_clear_error():
+    """A Switched run would never switch under the outer clock (its advance is its
+    member's) and would change its sets under the coupled run: refused, naming it."""
+    switched = scenes.create("three_materials", n=8, switch_at=0.05)
+    dust = scenes.create("sedov", method="sph", n=8)
+    with pytest.raises(InputError, match="member 'mesh' is a Switched run .switch_at=0.05"):
+        Coupled({"mesh": switched, "dust": dust})
+
+
 class _Broken(Coupler):
     """A coupler that reaches a member through the contract only and breaks it."""
 

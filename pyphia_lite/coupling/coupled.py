@@ -182,6 +182,15 @@ class Coupled(Simulation):
             if not isinstance(member, Simulation):
                 raise InputError(f"member {name!r} is a {type(member).__name__}, not a "
                                  "Simulation")
+            if getattr(member, "switch_at", None) is not None and hasattr(member, "switch"):
+                raise InputError(
+                    f"member {name!r} is a Switched run (switch_at={member.switch_at}): a "
+                    "member of a coupled run is one method's simulation; a Switched run "
+                    "changes its element sets at the switch (cells -> particles), which "
+                    "the coupled run's set owners, its couplers and its decomposition "
+                    "hold fixed, and it switches only in its own step(), never in the "
+                    "advance(dt) of the outer clock -- couple its first member, or run "
+                    "it alone")
             for set_name, storage in member.sets.items():
                 if set_name in owner:
                     raise InputError(
