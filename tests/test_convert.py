@@ -387,7 +387,10 @@ def test_round_trip_converges_at_second_order(kind, dim, ns, periodic):
 @pytest.mark.xfail(strict=True, reason="conservative ptm on triangles: the kernel shares' "
                    "first moment about irregular centroids is not controlled, so the round "
                    "trip converges at first order (measured L1 orders 1.26/1.11 density, "
-                   "1.15/1.03 pressure at 16-32-64); the mtp half is second order")
+                   "1.15/1.03 pressure at 16-32-64); the mtp half is second order. A "
+                   "kernel-width effect, not one of conservation: with cell_eta=1.0 this "
+                   "round trip converges at 1.91-1.97, but the graded 1D one then drops "
+                   "to 1.77")
 def test_round_trip_on_triangles_converges_at_second_order():
     ns = (16, 32, 64)
     errs = []

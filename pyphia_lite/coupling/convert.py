@@ -1056,7 +1056,7 @@ def _mtp_records_c(seeds, values, g, level, dV_k, t, eoses, params, mesh, dtype,
             break
         level[bad_cells] += 1
     out._next_id = seeds.P
-    return out, len(bad_cells) == 0, sums.sum(axis=0)
+    return out, len(bad_cells) == 0, np.ascontiguousarray(sums.T).sum(axis=1)  # pairwise
 
 
 def _totals_of_sums(sums, names, dim):
