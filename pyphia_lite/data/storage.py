@@ -187,7 +187,7 @@ class Storage:
 
     @property
     def aliens(self):
-        """The aliens (:class:`_Aliens`: ``set``, ``append``, ``resize``, ``clear``,
+        """The aliens (``set``, ``append``, ``resize``, ``clear``,
         ``data``); a fresh handle on each access, so that a Storage holds no reference
         cycle and its buffer is freed as soon as it is unreferenced."""
         return _Aliens(self)
