@@ -337,6 +337,20 @@ PP_INLINE int admissible(const pp_fvm_ctx *c, const double *W)
     return ((1.0 + xi) * W[K + D] + eta) > 0.0;
 }
 
+/* W_out -= scale A_d(W) g: the primitive quasi-linear form along axis d,
+ * A_d g = (u_d g_arho + arho g_ud, u_d g_u + e_d g_p / rho, u_d g_p + rho c^2 g_ud, u_d g_alpha) */
+PP_INLINE void hancock_axis(const pp_fvm_ctx *c, const double *W, double rho, double rc2, int d,
+                            const double *g, double scale, double *Wo)
+{
+    int K = c->nmat, D = c->dim;
+    double ud = W[K + d];
+    for (int k = 0; k < K; ++k) Wo[k] -= scale * (ud * g[k] + W[k] * g[K + d]);
+    for (int e = 0; e < D; ++e) Wo[K + e] -= scale * ud * g[K + e];
+    Wo[K + d] -= scale * g[K + D] / rho;
+    Wo[K + D] -= scale * (ud * g[K + D] + rc2 * g[K + d]);
+    if (K > 1) for (int k = 0; k < K; ++k) Wo[K + D + 1 + k] -= scale * ud * g[K + D + 1 + k];
+}
+
 /* slopes and the Hancock half-step predictor for cells [begin, end) of own+aliens */
 PP_INLINE int64_t predict_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
 {
@@ -349,6 +363,8 @@ PP_INLINE int64_t predict_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
         if (c->limiter == 0) {
             memcpy(wbar, W, nw * sizeof(double));
             memset(grad, 0, D * nw * sizeof(double));
+            if (c->ctu)
+                for (int q = 0; q < 2 * D; ++q) memcpy(c->wface + (i * 2 * D + q) * nw, W, nw * sizeof(double));
             continue;
         }
         double sp[3][MAXV], sm[3][MAXV];
@@ -381,20 +397,34 @@ PP_INLINE int64_t predict_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
         double alpha1[1] = {1.0}, xi, eta;
         mixture(c, K > 1 ? W + K + D + 1 : alpha1, &xi, &eta);
         double p = W[K + D], rc2 = ((1.0 + xi) * p + eta) / xi;
+        double hdt = 0.5 * c->dt, h = ld(rec + c->off_size);
+        if (c->ctu) {
+            /* CTU: the normal predictor of each axis alone, W -+ h/2 G_d - dt/2 A_d G_d */
+            double *wf = c->wface + i * D * 2 * nw;
+            int ok = 1;
+            for (int d = 0; d < D && ok; ++d) {
+                double Wd[MAXV];
+                memcpy(Wd, W, nw * sizeof(double));
+                hancock_axis(c, W, rho, rc2, d, G[d], hdt, Wd);
+                for (int s = 0; s < 2 && ok; ++s) {
+                    double *o = wf + (2 * d + s) * nw;
+                    for (int v = 0; v < nw; ++v) o[v] = Wd[v] + (s ? 0.5 : -0.5) * h * G[d][v];
+                    ok = admissible(c, o);
+                }
+            }
+            if (!ok) {
+                for (int q = 0; q < 2 * D; ++q) memcpy(wf + q * nw, W, nw * sizeof(double));
+                memset(grad, 0, D * nw * sizeof(double));
+            } else {
+                for (int d = 0; d < D; ++d) memcpy(grad + d * nw, G[d], nw * sizeof(double));
+            }
+            memcpy(wbar, W, nw * sizeof(double));
+            continue;
+        }
         double Wb[MAXV];
         memcpy(Wb, W, nw * sizeof(double));
-        double hdt = 0.5 * c->dt;
-        for (int d = 0; d < D; ++d) {
-            double ud = W[K + d];
-            const double *g = G[d];
-            for (int k = 0; k < K; ++k) Wb[k] -= hdt * (ud * g[k] + W[k] * g[K + d]);
-            for (int e = 0; e < D; ++e) Wb[K + e] -= hdt * ud * g[K + e];
-            Wb[K + d] -= hdt * g[K + D] / rho;
-            Wb[K + D] -= hdt * (ud * g[K + D] + rc2 * g[K + d]);
-            if (K > 1) for (int k = 0; k < K; ++k) Wb[K + D + 1 + k] -= hdt * ud * g[K + D + 1 + k];
-        }
+        for (int d = 0; d < D; ++d) hancock_axis(c, W, rho, rc2, d, G[d], hdt, Wb);
         /* positivity: every face state admissible, else first order in this cell */
-        double h = ld(rec + c->off_size);
         /* one material: the constraints are linear in W, so admissible face states
          * (which straddle Wb) imply an admissible Wb */
         int ok = K == 1 ? 1 : admissible(c, Wb);
@@ -416,17 +446,24 @@ PP_INLINE int64_t predict_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
     return 0;
 }
 
-/* face state of cell i at the face with outward normal nout: wbar + h/2 grad . nout,
- * fractions normalised to sum one (so that sum_k F_alpha_k is the face velocity) */
+/* face state of cell i at the face with outward normal nout: wbar + h/2 grad . nout
+ * (with CTU the stored face state of the face's axis and side), fractions normalised
+ * to sum one (so that sum_k F_alpha_k is the face velocity) */
 PP_INLINE void face_state(const pp_fvm_ctx *c, int64_t i, const double *nout, double *W)
 {
     int D = c->dim, nw = c->nvar;
-    const double *wb = c->wbar + i * nw, *g = c->grad + i * D * nw;
-    double h = 0.5 * ld(c->base + i * c->stride + c->off_size);
-    for (int v = 0; v < nw; ++v) {
-        double s = wb[v];
-        for (int d = 0; d < D; ++d) s += h * nout[d] * g[d * nw + v];
-        W[v] = s;
+    if (c->ctu) {
+        int ax = 0;
+        for (int d = 1; d < D; ++d) if (fabs(nout[d]) > fabs(nout[ax])) ax = d;
+        memcpy(W, c->wface + ((i * D + ax) * 2 + (nout[ax] > 0.0)) * nw, nw * sizeof(double));
+    } else {
+        const double *wb = c->wbar + i * nw, *g = c->grad + i * D * nw;
+        double h = 0.5 * ld(c->base + i * c->stride + c->off_size);
+        for (int v = 0; v < nw; ++v) {
+            double s = wb[v];
+            for (int d = 0; d < D; ++d) s += h * nout[d] * g[d * nw + v];
+            W[v] = s;
+        }
     }
     if (c->nmat > 1) {   /* limited fractions need not sum to one: normalise them */
         double *al = W + c->nmat + D + 1, sum = 0.0;
@@ -435,8 +472,8 @@ PP_INLINE void face_state(const pp_fvm_ctx *c, int64_t i, const double *nout, do
     }
 }
 
-/* fluxes through faces [begin, end) of the flux faces */
-PP_INLINE int64_t flux_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
+/* fluxes through faces [begin, end) of the face list into out (faces x (nvar + 1)) */
+PP_INLINE int64_t flux_into(const pp_fvm_ctx *c, int64_t begin, int64_t end, double *out)
 {
     int D = c->dim, nf = c->nvar + 1;
     for (int64_t f = begin; f < end; ++f) {
@@ -446,7 +483,78 @@ PP_INLINE int64_t flux_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
         for (int d = 0; d < D; ++d) { n[d] = ld(fr + c->off_normal + 8 * d); mn[d] = -n[d]; }
         face_state(c, l, n, WL);
         face_state(c, r, mn, WR);
-        face_riemann(c, WL, WR, n, c->flux + f * nf);
+        face_riemann(c, WL, WR, n, out + f * nf);
+    }
+    return 0;
+}
+
+/* fluxes through the flux faces [begin, end) */
+PP_INLINE int64_t flux_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
+{
+    return flux_into(c, begin, end, c->flux);
+}
+
+/* CTU: fluxes of the normal predictor through interior faces [begin, end) */
+PP_INLINE int64_t flux1_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
+{
+    return flux_into(c, begin, end, c->flux1);
+}
+
+/* primitive W from conserved U (no record written); returns 1 if W is admissible */
+PP_INLINE int cons_to_W(const pp_fvm_ctx *c, const double *U, double *W)
+{
+    int K = c->nmat, D = c->dim;
+    double rho = 0.0, ke = 0.0, alpha1[1] = {1.0};
+    for (int k = 0; k < K; ++k) { rho += U[k]; W[k] = U[k]; }
+    for (int d = 0; d < D; ++d) { W[K + d] = U[K + d] / rho; ke += W[K + d] * U[K + d]; }
+    const double *al = K > 1 ? U + K + D + 1 : alpha1;
+    double xi, eta;
+    mixture(c, al, &xi, &eta);
+    W[K + D] = (U[K + D] - 0.5 * ke - eta) / xi;
+    if (K > 1) for (int k = 0; k < K; ++k) W[K + D + 1 + k] = al[k];
+    return admissible(c, W);
+}
+
+/* CTU transverse correction (Colella 1990; Saltzman 1994, 2D) of the face states of
+ * cells [begin, end): U_{d,s} -= dt/(2V) sum_{e != d} sum_faces(e) s_f A_f F1_f (the
+ * fractions quasi-conservatively, as in the update); a corrected state that is not
+ * admissible keeps the normal predictor */
+PP_INLINE int64_t transverse_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
+{
+    int K = c->nmat, D = c->dim, nv = c->nvar, nf = nv + 1, nw = nv;
+    double zero[3] = {0.0, 0.0, 0.0};
+    for (int64_t i = begin; i < end; ++i) {
+        double acc[3][MAXV + 1];
+        for (int d = 0; d < D; ++d) for (int v = 0; v < nf; ++v) acc[d][v] = 0.0;
+        for (int64_t t = c->cell_face_off[i]; t < c->cell_face_off[i + 1]; ++t) {
+            int ax = (int)(c->cell_dir[t] >> 1);
+            double a = c->cell_sarea[t];
+            const double *F = c->flux1 + c->cell_face[t] * nf;
+            for (int v = 0; v < nf; ++v) acc[ax][v] += a * F[v];
+        }
+        double h = ld(c->base + i * c->stride + c->off_size), vol = h;
+        for (int d = 1; d < D; ++d) vol *= h;
+        double lam = 0.5 * c->dt / vol;
+        for (int d = 0; d < D; ++d) {
+            double T[MAXV + 1];
+            for (int v = 0; v < nf; ++v) {
+                T[v] = 0.0;
+                for (int e = 0; e < D; ++e) if (e != d) T[v] += acc[e][v];
+            }
+            for (int s = 0; s < 2; ++s) {
+                double *wf = c->wface + ((i * D + d) * 2 + s) * nw;
+                side_t S;
+                double U[MAXV], F[MAXV + 1], Wn[MAXV];
+                make_side(c, wf, zero, &S);
+                side_UF(c, &S, zero, U, F);
+                for (int v = 0; v < nv; ++v) {
+                    double tv = T[v];
+                    if (K > 1 && v > K + D) tv -= U[v] * T[nv];
+                    U[v] -= lam * tv;
+                }
+                if (cons_to_W(c, U, Wn)) memcpy(wf, Wn, nw * sizeof(double));
+            }
+        }
     }
     return 0;
 }
@@ -524,7 +632,7 @@ int64_t pp_fvm_prim(const pp_fvm_ctx *cp, int64_t begin, int64_t end)
     return bad;
 }
 
-/* max over own cells [begin, end) of sum_d (|u_d| + c) / h */
+/* max over own cells [begin, end) of sum_d (|u_d| + c) / h (with CTU: max_d) */
 double pp_fvm_wave_rate(const pp_fvm_ctx *cp, int64_t begin, int64_t end)
 {
     const pp_fvm_ctx cc = *cp, *c = &cc;
@@ -532,7 +640,10 @@ double pp_fvm_wave_rate(const pp_fvm_ctx *cp, int64_t begin, int64_t end)
     for (int64_t i = begin; i < end; ++i) {
         const char *rec = c->base + i * c->stride;
         double cs = ld(rec + c->off_c), h = ld(rec + c->off_size), s = 0.0;
-        for (int d = 0; d < c->dim; ++d) s += fabs(ld(rec + c->off_vel + 8 * d)) + cs;
+        for (int d = 0; d < c->dim; ++d) {
+            double w = fabs(ld(rec + c->off_vel + 8 * d)) + cs;
+            if (c->ctu) { if (!(w <= s)) s = w; } else s += w;
+        }
         s /= h;
         if (!(s <= m)) m = s;   /* NaN propagates */
     }
@@ -587,6 +698,8 @@ void pp_fvm_ghosts(const pp_fvm_ctx *c, int64_t dst, int64_t n, const int64_t *s
 PP_SPECIALISE(predict_dispatch, predict_body)
 PP_SPECIALISE(flux_dispatch, flux_body)
 PP_SPECIALISE(update_dispatch, update_body)
+PP_SPECIALISE(flux1_dispatch, flux1_body)
+PP_SPECIALISE(transverse_dispatch, transverse_body)
 
 void pp_fvm_predict(const pp_fvm_ctx *c, int64_t begin, int64_t end)
 {
@@ -596,6 +709,16 @@ void pp_fvm_predict(const pp_fvm_ctx *c, int64_t begin, int64_t end)
 void pp_fvm_flux(const pp_fvm_ctx *c, int64_t begin, int64_t end)
 {
     (void)flux_dispatch(c, begin, end);
+}
+
+void pp_fvm_flux_normal(const pp_fvm_ctx *c, int64_t begin, int64_t end)
+{
+    (void)flux1_dispatch(c, begin, end);
+}
+
+void pp_fvm_transverse(const pp_fvm_ctx *c, int64_t begin, int64_t end)
+{
+    (void)transverse_dispatch(c, begin, end);
 }
 
 int64_t pp_fvm_update(const pp_fvm_ctx *c, int64_t begin, int64_t end)

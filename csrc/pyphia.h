@@ -174,6 +174,12 @@ typedef struct {
     int riemann;
     int limiter;
     double dt;
+    /* corner transport upwind (Colella 1990), 2D: ctu = 1; wface holds per cell and
+     * axis the two face states (cells x dim x 2 x nvar, side 0 = -, 1 = +), flux1
+     * the normal-predictor fluxes of the interior faces (faces x (nvar + 1)) */
+    int ctu;
+    double *wface;
+    double *flux1;
 } pp_fvm_ctx;
 
 int pp_fvm_materials(pp_fvm_ctx *c, const pp_eos *eos);
@@ -184,6 +190,8 @@ void pp_fvm_riemann(const pp_fvm_ctx *c, const double *WL, const double *WR, con
                     double *F);
 void pp_fvm_predict(const pp_fvm_ctx *c, int64_t begin, int64_t end);
 void pp_fvm_flux(const pp_fvm_ctx *c, int64_t begin, int64_t end);
+void pp_fvm_flux_normal(const pp_fvm_ctx *c, int64_t begin, int64_t end);
+void pp_fvm_transverse(const pp_fvm_ctx *c, int64_t begin, int64_t end);
 int64_t pp_fvm_update(const pp_fvm_ctx *c, int64_t begin, int64_t end);
 int64_t pp_fvm_prim(const pp_fvm_ctx *c, int64_t begin, int64_t end);
 double pp_fvm_wave_rate(const pp_fvm_ctx *c, int64_t begin, int64_t end);

@@ -42,7 +42,15 @@ Numerics
   quasi-conservative form with the face velocity of the same Riemann solver
   (Johnsen & Colonius 2006, JCP 219, 715), which keeps p and u uniform across a
   moving material contact.
-* Time step: ``dt = cfl / max_i sum_d (|u_d| + c)/h`` (the unsplit CFL number); a cfl
+* ``update="ctu"``: corner transport upwind (Colella 1990, JCP 87, 171; the 2D form
+  of Saltzman 1994, JCP 115, 153): each axis' face states from its own normal
+  Hancock predictor, Riemann fluxes of those at every interior face (``flux1``),
+  then the face states of axis d corrected in conserved variables by
+  ``-dt/(2h)`` times the flux differences of the other axes (``transverse``)
+  before the final fluxes; two Riemann solves per face, stable to
+  ``dt max_d (|u_d| + c)/h <= 1`` (the max, not the sum).
+* Time step: ``dt = cfl / max_i sum_d (|u_d| + c)/h`` (the unsplit CFL number; with
+  ``ctu`` the max over d); a cfl
   above :data:`CFL_LIMIT` is refused.  An inadmissible state (rho <= 0, a negative
   partial density, p + p_inf <= 0, NaN) stops the run with a
   :class:`~pyphia_lite.errors.DivergenceError` naming step, time, cell, field and
@@ -68,6 +76,8 @@ LIMITERS = ("o1", "minmod", "mc", "vanleer")
 DEFAULT_SCHEME = "adaptive-mc"
 #: the largest stable unsplit CFL number ``dt * max sum_d (|u_d| + c)/h`` of every scheme
 CFL_LIMIT = 1.0
+#: unsplit updates: MUSCL-Hancock (all axes in one predictor) and corner transport upwind
+UPDATES = ("hancock", "ctu")
 #: ghost layers (the MUSCL stencil reaches two cells)
 GHOST_LAYERS = 2
 MAX_MATERIALS = 8
@@ -104,6 +114,19 @@ def check_cfl(cfl, scheme=DEFAULT_SCHEME):
             "(unsplit Godunov/MUSCL-Hancock, CFL = dt * max sum_d (|u_d| + c)/h); "
             "use --set cfl=0.8 or lower")
     return float(cfl)
+
+
+def check_update(update, dim):
+    """Refuse an unknown unsplit update, or ``"ctu"`` in 3D (its 2D transverse
+    correction alone is stable in 3D only to CFL 1/2: Saltzman 1994)."""
+    text = str(update).strip().lower()
+    if text not in UPDATES:
+        raise InputError(f"update {update!r}: expected one of {', '.join(UPDATES)}")
+    if text == "ctu" and dim == 3:
+        raise InputError("update='ctu' runs in 1D and 2D (the 3D corner transport upwind "
+                         "needs the 12-solve form of Saltzman 1994, not built); use "
+                         "update='hancock' in 3D")
+    return text
 
 
 def stiffened_parameters(eos):
@@ -282,8 +305,9 @@ class FvmState:
     """Everything a finite-volume stage reads: the NumPy twins take this object, the
     C kernels its mirror ``pp_fvm_ctx`` (``Euler._bind``)."""
 
-    def __init__(self, dim, material_names, gammas, p_infs, riemann, limiter):
+    def __init__(self, dim, material_names, gammas, p_infs, riemann, limiter, ctu=False):
         self.dim = dim
+        self.ctu = bool(ctu)
         self.material_names = list(material_names)
         self.nmat = len(material_names)
         self.nvar = len(conserved_names(dim, material_names))
@@ -295,10 +319,12 @@ class FvmState:
         self.cells = None   # own + aliens records
         self.faces = None   # flux faces first, then other interior faces, then boundary
         self.n_flux = 0
+        self.n_int = 0      # interior faces (flux faces first)
         self.cell_face_off = None   # cell -> face CSR over own + aliens
         self.cell_face = None
         self.cell_nb = self.cell_dir = self.cell_sarea = None  # per entry (C kernels)
         self.wbar = self.grad = self.flux = None
+        self.wface = self.flux1 = None   # CTU: face states (cells x dim x 2 x nvar), F1
 
 
 def prim_to_cons(st, arr):
@@ -343,6 +369,10 @@ class Euler(Simulation):
     cfl : float
         Safety factor on the unsplit CFL limit (refused above :data:`CFL_LIMIT`).
     backend : ``"c"`` or ``"numpy"``
+    update : ``"hancock"`` or ``"ctu"``
+        The unsplit update (:data:`UPDATES`): MUSCL-Hancock with the predictor of all
+        axes at once (CFL on the sum of the axes' Courant numbers) or corner transport
+        upwind (Colella 1990; 1D and 2D; CFL on their maximum).
     faces : ``"cartesian"`` or ``"restored"``
         Face list from the lattice positions (:func:`cartesian_faces`, fast) or from the
         topology restoration of the neighbour search
@@ -355,7 +385,8 @@ class Euler(Simulation):
 
     def __init__(self, cells, *, materials, lower, upper, boundary="transmissive", inflow=None,
                  scheme=DEFAULT_SCHEME, cfl=0.8, t_end=1.0, backend="c", scene="euler",
-                 parameters=None, manager=None, init=True, faces="cartesian"):
+                 parameters=None, manager=None, init=True, faces="cartesian",
+                 update="hancock"):
         super().__init__(scene=scene, parameters=parameters or {}, sets={"cells": cells},
                          t_end=t_end)
         if backend not in ("c", "numpy"):
@@ -373,8 +404,9 @@ class Euler(Simulation):
         self.dim = cells.dim
         self.lower = np.broadcast_to(np.asarray(lower, float), (self.dim,)).copy()
         self.upper = np.broadcast_to(np.asarray(upper, float), (self.dim,)).copy()
+        self.update = check_update(update, self.dim)
         self.st = FvmState(self.dim, self.material_names, [p[0] for p in params],
-                           [p[1] for p in params], riemann, limiter)
+                           [p[1] for p in params], riemann, limiter, ctu=self.update == "ctu")
         cells.check_fields(cell_fields(self.dim, self.material_names), "Euler cells")
         self.boundary = self._parse_boundary(boundary)
         self._inflow_spec = dict(inflow or {})
@@ -618,6 +650,9 @@ class Euler(Simulation):
         st.wbar = np.zeros((n_all, st.nvar))
         st.grad = np.zeros((n_all, self.dim, st.nvar))
         st.flux = np.zeros((max(n_flux, 1), st.nvar + 1))
+        st.n_int = n_int
+        st.wface = np.zeros((n_all, self.dim, 2, st.nvar) if st.ctu else (1, 1, 2, st.nvar))
+        st.flux1 = np.zeros((max(n_int, 1) if st.ctu else 1, st.nvar + 1))
         self._faces_key = self._plan_key
         self._bound_buf = None
 
@@ -784,7 +819,7 @@ class Euler(Simulation):
             if k >= 0:
                 raise InputError(f"material {self.material_names[k]!r} ({self.eos[k]!r}) has "
                                  "no stiffened-gas kind in the C table (csrc/eos.h)")
-            ctx.riemann, ctx.limiter = st.riemann, st.limiter
+            ctx.riemann, ctx.limiter, ctx.ctu = st.riemann, st.limiter, int(st.ctu)
             fields = {"coords": "vector", "size": "scalar", "conserved": "tensor",
                       "density": "scalar", "velocity": "vector", "pressure": "scalar",
                       "sound_speed": "scalar", "energy": "scalar", "id": "i8",
@@ -805,6 +840,8 @@ class Euler(Simulation):
             self._stages = {
                 "predict": functools.partial(lib.pp_fvm_predict, ctx),
                 "flux": functools.partial(lib.pp_fvm_flux, ctx),
+                "flux1": functools.partial(lib.pp_fvm_flux_normal, ctx),
+                "transverse": functools.partial(lib.pp_fvm_transverse, ctx),
                 "update": functools.partial(lib.pp_fvm_update, ctx),
                 "prim": functools.partial(lib.pp_fvm_prim, ctx),
                 "rate": functools.partial(lib.pp_fvm_wave_rate, ctx),
@@ -837,7 +874,8 @@ class Euler(Simulation):
         self._keep_faces = fv
         arrays = {"cell_face_off": "int64_t *", "cell_face": "int64_t *", "cell_nb": "int64_t *",
                   "cell_dir": "int64_t *", "cell_sarea": "double *", "wbar": "double *",
-                  "grad": "double *", "flux": "double *"}
+                  "grad": "double *", "flux": "double *", "wface": "double *",
+                  "flux1": "double *"}
         self._keep_topo = {}
         for name, ctype in arrays.items():
             self._keep_topo[name] = ffi.from_buffer(getattr(st, name))
@@ -854,7 +892,8 @@ class Euler(Simulation):
         return m.parallel_for(fn, n, cost=cost)
 
     def stable_dt(self):
-        """``dt = cfl / max_i sum_d (|u_d| + c)/h`` over own cells (reduced by the caller)."""
+        """``dt = cfl / max_i sum_d (|u_d| + c)/h`` over own cells (reduced by the caller);
+        with ``update="ctu"`` the max over d replaces the sum."""
         n = self.cells.n_own
         if self.backend == "c":
             if self._ctx is None or self._bound_buf is not self._current_buf():
@@ -873,7 +912,10 @@ class Euler(Simulation):
 
     def advance(self, dt):
         """One MUSCL-Hancock step of ``dt``: aliens, predict, flux, update (and the
-        external sources handed over, ``_apply_external``)."""
+        external sources handed over, ``_apply_external``); with ``update="ctu"``
+        predict gives the normal predictor of each axis, then ``flux1`` (its fluxes at
+        every interior face) and ``transverse`` (the corner-transport correction of
+        the face states) run before ``flux``."""
         ext = self.take_external()
         u0 = None
         if ext:
@@ -891,11 +933,17 @@ class Euler(Simulation):
                 or self._topo_bound is not st.faces else self._ctx
             ctx.dt = dt
             self._run("predict", n_all, 40.0)
+            if st.ctu:
+                self._run("flux1", st.n_int, 60.0)
+                self._run("transverse", n_all, 30.0)
             self._run("flux", st.n_flux, 60.0)
             bad = [b for b in self._run("update", n_own, 20.0) if b >= 0]
         else:
             st.cells = cells.with_aliens
             fvm_numpy.predict(st, 0, n_all)
+            if st.ctu:
+                fvm_numpy.flux_normal(st, 0, st.n_int)
+                fvm_numpy.transverse(st, 0, n_all)
             fvm_numpy.flux(st, 0, st.n_flux)
             b = fvm_numpy.update(st, 0, n_own)
             bad = [b] if b >= 0 else []

@@ -349,6 +349,8 @@ def predict(st, begin, end):
     if st.limiter == 0:
         st.wbar[sl] = W[sl]
         st.grad[sl] = 0.0
+        if st.ctu:
+            st.wface[sl] = W[sl, None, None, :]
         return
     faces = st.faces[st.faces["right"] >= 0]
     n, ax, nax = face_axis(st, faces)
@@ -372,17 +374,14 @@ def predict(st, begin, end):
     xi, eta = mixture(st, fractions(st, W))
     p = W[:, K + D]
     rc2 = ((1.0 + xi) * p + eta) / xi
-    Wb = W.copy()
     hdt = 0.5 * st.dt
-    for d in range(D):
-        ud, g = W[:, K + d], G[:, d]
-        Wb[:, :K] -= hdt * (ud[:, None] * g[:, :K] + W[:, :K] * g[:, K + d, None])
-        Wb[:, K : K + D] -= hdt * ud[:, None] * g[:, K : K + D]
-        Wb[:, K + d] -= hdt * g[:, K + D] / rho
-        Wb[:, K + D] -= hdt * (ud * g[:, K + D] + rc2 * g[:, K + d])
-        if K > 1:
-            Wb[:, K + D + 1 :] -= hdt * ud[:, None] * g[:, K + D + 1 :]
     h = arr["size"]["value"]
+    if st.ctu:
+        _predict_ctu(st, W, G, rho, rc2, hdt, h, sl)
+        return
+    Wb = W.copy()
+    for d in range(D):
+        _hancock_axis(st, W, rho, rc2, d, G[:, d], hdt, Wb)
     ok = admissible(st, Wb)
     for d in range(D):
         for s in (-1.0, 1.0):
@@ -393,20 +392,60 @@ def predict(st, begin, end):
     st.grad[sl] = G[sl]
 
 
+def _hancock_axis(st, W, rho, rc2, d, g, scale, Wo):
+    r"""``Wo -= scale A_d(W) g``: the primitive quasi-linear form along axis d."""
+    K, D = st.nmat, st.dim
+    ud = W[:, K + d]
+    Wo[:, :K] -= scale * (ud[:, None] * g[:, :K] + W[:, :K] * g[:, K + d, None])
+    Wo[:, K : K + D] -= scale * ud[:, None] * g[:, K : K + D]
+    Wo[:, K + d] -= scale * g[:, K + D] / rho
+    Wo[:, K + D] -= scale * (ud * g[:, K + D] + rc2 * g[:, K + d])
+    if K > 1:
+        Wo[:, K + D + 1 :] -= scale * ud[:, None] * g[:, K + D + 1 :]
+
+
+def _predict_ctu(st, W, G, rho, rc2, hdt, h, sl):
+    r"""CTU normal predictor: per axis d and side s, :math:`W + s 	frac h2 g_d -
+    	frac{\Delta t}{2} A_d(W) g_d` into ``st.wface``; a cell with an inadmissible one
+    falls back to first order."""
+    D = st.dim
+    wf = np.empty((len(W), D, 2, st.nvar))
+    ok = np.ones(len(W), dtype=bool)
+    for d in range(D):
+        Wd = W.copy()
+        _hancock_axis(st, W, rho, rc2, d, G[:, d], hdt, Wd)
+        for s in (0, 1):
+            wf[:, d, s] = Wd + (0.5 if s else -0.5) * h[:, None] * G[:, d]
+            ok &= admissible(st, wf[:, d, s])
+    wf = np.where(ok[:, None, None, None], wf, W[:, None, None, :])
+    st.wface[sl] = wf[sl]
+    st.grad[sl] = np.where(ok[:, None, None], G, 0.0)[sl]
+    st.wbar[sl] = W[sl]
+
+
+def _normalised(st, W):
+    """Volume fractions of the face states ``W`` normalised to sum one (in place)."""
+    if st.nmat > 1:  # limited fractions need not sum to one: normalise them
+        a = W[:, st.nmat + st.dim + 1 :]
+        a /= a.sum(axis=1, keepdims=True)
+    return W
+
+
 def face_states(st, faces):
     """Left and right face states ``wbar + h/2 grad . n_out`` of ``faces``; the volume
     fractions are normalised to sum to one, so that the fraction fluxes sum to the
     face velocity and sum_k alpha_k = 1 is kept to round-off."""
+    l, r = faces["left"], faces["right"]
+    if st.ctu:  # the stored (corrected) face states of the face's axis
+        n, ax, nax = face_axis(st, faces)
+        up = (nax > 0.0).astype(int)
+        WL, WR = st.wface[l, ax, up], st.wface[r, ax, 1 - up]
+        return _normalised(st, WL), _normalised(st, WR), n
     n = np.stack([faces["normal"][a] for a in "xyz"[: st.dim]], axis=1)
     h = 0.5 * st.cells["size"]["value"]
-    l, r = faces["left"], faces["right"]
     WL = st.wbar[l] + h[l, None] * np.einsum("fd,fdv->fv", n, st.grad[l])
     WR = st.wbar[r] + h[r, None] * np.einsum("fd,fdv->fv", -n, st.grad[r])
-    if st.nmat > 1:  # limited fractions need not sum to one: normalise them
-        for W in (WL, WR):
-            a = W[:, st.nmat + st.dim + 1 :]
-            a /= a.sum(axis=1, keepdims=True)
-    return WL, WR, n
+    return _normalised(st, WL), _normalised(st, WR), n
 
 
 def flux(st, begin, end):
@@ -414,6 +453,62 @@ def flux(st, begin, end):
     faces = st.faces[begin:end]
     WL, WR, n = face_states(st, faces)
     st.flux[begin:end] = riemann(st, WL, WR, n)
+
+
+def flux_normal(st, begin, end):
+    """CTU: fluxes of the normal predictor through interior faces ``[begin, end)`` into
+    ``st.flux1`` (read before :func:`transverse` corrects the face states)."""
+    faces = st.faces[begin:end]
+    WL, WR, n = face_states(st, faces)
+    st.flux1[begin:end] = riemann(st, WL, WR, n)
+
+
+def prim_to_U(st, W):
+    """Conserved ``U`` (n, nvar) of primitive states ``W`` (n, nw)."""
+    return Sides(st, W, np.zeros((len(W), st.dim))).U(st)
+
+
+def cons_to_W(st, U):
+    """Primitive ``W`` of conserved ``U`` (no record written) and its admissibility."""
+    K, D = st.nmat, st.dim
+    rho = U[:, :K].sum(axis=1)
+    W = U.copy()
+    W[:, K : K + D] = U[:, K : K + D] / rho[:, None]
+    ke = (W[:, K : K + D] * U[:, K : K + D]).sum(axis=1)
+    xi, eta = mixture(st, U[:, K + D + 1 :] if K > 1 else np.ones((len(U), 1)))
+    W[:, K + D] = (U[:, K + D] - 0.5 * ke - eta) / xi
+    with np.errstate(invalid="ignore"):
+        return W, admissible(st, W)
+
+
+def transverse(st, begin, end):
+    r"""CTU transverse correction of the face states of cells ``[begin, end)``
+    (Colella 1990; the 2D form of Saltzman 1994): the states of axis d, in conserved
+    variables, :math:`U_{d,\pm} \mathrel{-}= rac{\Delta t}{2V}\sum_{e
+e d}\sum_{f\in e}
+    s_f A_f F^{(1)}_f` (fractions: :math:`F_lpha - lpha u_f`, as in :func:`update`),
+    with :math:`F^{(1)}` the fluxes of :func:`flux_normal`; a corrected state that is
+    not admissible keeps its normal predictor."""
+    K, D, nv = st.nmat, st.dim, st.nvar
+    sl = slice(begin, end)
+    m = end - begin
+    off = st.cell_face_off
+    cell = np.repeat(np.arange(len(off) - 1), np.diff(off))
+    ax = st.cell_dir >> 1
+    acc = np.zeros((len(off) - 1, D, nv + 1))
+    np.add.at(acc, (cell, ax), st.cell_sarea[:, None] * st.flux1[st.cell_face])
+    acc = acc[sl]
+    lam = 0.5 * st.dt / st.cells["size"]["value"][sl] ** D
+    for d in range(D):
+        T = sum(acc[:, e] for e in range(D) if e != d) if D > 1 else np.zeros((m, nv + 1))
+        for s in (0, 1):
+            Wf = st.wface[sl, d, s]
+            U = prim_to_U(st, Wf)
+            tv = T[:, :nv].copy()
+            if K > 1:
+                tv[:, K + D + 1 :] -= U[:, K + D + 1 :] * T[:, nv : nv + 1]
+            Wn, ok = cons_to_W(st, U - lam[:, None] * tv)
+            st.wface[sl, d, s] = np.where(ok[:, None], Wn, Wf)
 
 
 # ---- cells: update and primitives ---------------------------------------------------
@@ -485,11 +580,13 @@ def prim(st, begin, end):
 
 
 def wave_rate(st, begin, end):
-    r""":math:`\max_i \sum_d (|u_{d,i}| + c_i)/h_i` over cells ``[begin, end)``."""
+    r""":math:`\max_i \sum_d (|u_{d,i}| + c_i)/h_i` over cells ``[begin, end)`` (with
+    CTU the max over d replaces the sum)."""
     arr = st.cells[begin:end]
     if len(arr) == 0:
         return 0.0
-    s = sum(np.abs(arr["velocity"][a]) + arr["sound_speed"]["value"] for a in "xyz"[: st.dim])
+    w = [np.abs(arr["velocity"][a]) + arr["sound_speed"]["value"] for a in "xyz"[: st.dim]]
+    s = np.max(w, axis=0) if st.ctu else sum(w)
     return float(np.max(s / arr["size"]["value"]))
 
 

@@ -19,6 +19,13 @@ cfl : float [-]
     Courant number of the unsplit scheme (refused above 1).
 """)
 
+parameter_block("fvm_update", """
+update : str [-]
+    The unsplit update: ``hancock`` (MUSCL-Hancock, CFL on the sum of the axes'
+    Courant numbers) or ``ctu`` (corner transport upwind, Colella 1990; 1D and 2D,
+    CFL on their maximum).
+""")
+
 parameter_block("shock_tube_states", """
 left, right : tuple [-]
     Initial state ``rho,u,p`` (density, velocity, pressure) left and right of ``x0``.

@@ -118,7 +118,7 @@ QUADRANTS_CONFIG3 = ((1.5, 0.0, 0.0, 1.5), (0.5323, 1.206, 0.0, 0.3),
 
 @scene("quadrants", method="fvm")
 def quadrants(n=200, gamma=1.4, t_end=0.3, x0=0.5, y0=0.5, scheme=DEFAULT_SCHEME, cfl=0.6,
-              backend="c"):
+              backend="c", update="hancock"):
     """2D four-quadrant Riemann problem, Lax & Liu (1998) configuration 3, on [0, 1]^2.
 
     Parameters
@@ -133,6 +133,7 @@ def quadrants(n=200, gamma=1.4, t_end=0.3, x0=0.5, y0=0.5, scheme=DEFAULT_SCHEME
         Where the four quadrants meet.
     %(fvm_numerics)s
     %(backend)s
+    %(fvm_update)s
     """
     n = _positive_int(n, "n", 4)
     cells = cartesian_cells((n, n), 0.0, 1.0)
@@ -146,7 +147,7 @@ def quadrants(n=200, gamma=1.4, t_end=0.3, x0=0.5, y0=0.5, scheme=DEFAULT_SCHEME
     d["pressure"]["value"] = table[quad, 3]
     return Euler(cells, materials=IdealGas(gamma), lower=0.0, upper=1.0,
                  boundary="transmissive", scheme=scheme, cfl=cfl, t_end=t_end,
-                 backend=backend, scene="quadrants")
+                 backend=backend, scene="quadrants", update=update)
 
 
 #: the three materials of ``interface``: (name, EOS, density) at p = 1e5 Pa
@@ -286,7 +287,7 @@ def shock_state(mach, rho=1.0, p=1.0, gamma=1.4):
 
 @scene("shock_bubble", method="fvm")
 def shock_bubble(ny=50, mach=1.22, bubble="helium", radius=0.25, t_end=0.6,
-                 scheme=DEFAULT_SCHEME, cfl=0.6, backend="c"):
+                 scheme=DEFAULT_SCHEME, cfl=0.6, backend="c", update="hancock"):
     """A Mach 1.22 shock in air hits a helium (or R22) bubble (Haas & Sturtevant 1987;
     Quirk & Karni 1996), half domain [0, 2] x [0, 0.5] with a symmetry wall at y = 0.
 
@@ -306,6 +307,7 @@ def shock_bubble(ny=50, mach=1.22, bubble="helium", radius=0.25, t_end=0.6,
         End time of the run.
     %(fvm_numerics)s
     %(backend)s
+    %(fvm_update)s
     """
     ny = _positive_int(ny, "ny", 4)
     gases = {"helium": (1.648, 0.1819), "r22": (1.249, 3.1538)}  # Quirk & Karni 1996
@@ -333,4 +335,4 @@ def shock_bubble(ny=50, mach=1.22, bubble="helium", radius=0.25, t_end=0.6,
                  boundary={"x-": "inflow", "x+": "transmissive", "y-": "reflecting",
                            "y+": "reflecting"},
                  inflow=inflow, scheme=scheme, cfl=cfl, t_end=t_end, backend=backend,
-                 scene="shock_bubble")
+                 scene="shock_bubble", update=update)

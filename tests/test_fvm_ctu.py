@@ -1,0 +1,162 @@
+"""Corner transport upwind (``update="ctu"``): C stages against the NumPy twins, x = y
+symmetry, conservation, and accuracy at Courant numbers whose sum exceeds one."""
+
+import numpy as np
+import pytest
+
+from pyphia_lite import scenes
+from pyphia_lite.eos import IdealGas
+from pyphia_lite.errors import InputError
+from pyphia_lite.methods import fvm_numpy
+from pyphia_lite.methods.euler import Euler, cartesian_cells
+
+CASES = {
+    "1d": ("riemann", dict(n=40, left=(1.0, 0.0, 1000.0), right=(1.0, 0.0, 0.01),
+                           t_end=0.012)),
+    "2d": ("quadrants", dict(n=12, cfl=0.9)),
+    # (at cfl 0.8 on this coarse mesh a vanished material goes negative by 2e-11 in one cell)
+    "2d_two_materials": ("shock_bubble", dict(ny=6, t_end=0.3, cfl=0.7)),
+}
+
+
+def _close(a, b, rtol=1e-12):
+    scale = max(np.abs(a).max(), np.abs(b).max(), 1e-300)
+    return np.abs(a - b).max() <= rtol * scale
+
+
+def _ctu(name, **kw):
+    if name == "riemann":  # the 1D scene has no update key: CTU is MUSCL-Hancock in 1D
+        sim = scenes.create(name, method="fvm", **kw)
+        return Euler(sim.cells, materials=IdealGas(1.4), lower=0.0, upper=1.0,
+                     scheme=kw.get("scheme", "adaptive-mc"), t_end=kw["t_end"],
+                     update="ctu", backend=kw.get("backend", "c"))
+    return scenes.create(name, method="fvm", update="ctu", **kw)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("scheme", ["adaptive-mc", "hllc-minmod", "exact-o1"])
+def test_ctu_stages_c_equal_numpy(case, scheme):
+    name, kw = CASES[case]
+    sim = _ctu(name, scheme=scheme, **kw)
+    sim.run(max_steps=6)
+    cells, st = sim.cells, sim.st
+    dt = sim.next_dt()
+    sim.refresh_aliens("cells")
+    sim._bind()
+    n_all, n_own = len(cells.with_aliens), cells.n_own
+    st.cells = cells.with_aliens
+    st.dt = sim._ctx.dt = dt
+    sim._lib.pp_fvm_predict(sim._ctx, 0, n_all)
+    wface, grad = st.wface.copy(), st.grad.copy()
+    fvm_numpy.predict(st, 0, n_all)
+    assert _close(wface, st.wface) and _close(grad, st.grad)
+    sim._lib.pp_fvm_flux_normal(sim._ctx, 0, st.n_int)
+    flux1 = st.flux1.copy()
+    fvm_numpy.flux_normal(st, 0, st.n_int)
+    assert _close(flux1[:, :-1], st.flux1[:, :-1]) and _close(flux1[:, -1], st.flux1[:, -1])
+    sim._lib.pp_fvm_transverse(sim._ctx, 0, n_all)
+    corrected = st.wface.copy()
+    st.wface[:] = wface
+    fvm_numpy.transverse(st, 0, n_all)
+    assert _close(corrected, st.wface)
+    if st.dim > 1 and scheme != "exact-o1":
+        assert not _close(corrected, wface, 1e-6)  # the correction did something
+    sim._lib.pp_fvm_flux(sim._ctx, 0, st.n_flux)
+    flux = st.flux.copy()
+    fvm_numpy.flux(st, 0, st.n_flux)
+    assert _close(flux[:, :-1], st.flux[:, :-1]) and _close(flux[:, -1], st.flux[:, -1])
+    rate_c = sim._lib.pp_fvm_wave_rate(sim._ctx, 0, n_own)
+    assert rate_c == pytest.approx(fvm_numpy.wave_rate(st, 0, n_own), rel=1e-14)
+    # the CTU rate is the max over the axes, not the sum
+    d = cells.data
+    w = [np.abs(d["velocity"][a]) + d["sound_speed"]["value"] for a in "xy"[: st.dim]]
+    assert rate_c == pytest.approx(float(np.max(np.max(w, axis=0) / d["size"]["value"])),
+                                   rel=1e-14)
+
+
+@pytest.mark.parametrize("case", ["2d", "2d_two_materials"])
+def test_ctu_whole_scene_numpy_backend_equals_c(case):
+    name, kw = CASES[case]
+    runs = []
+    for backend in ("c", "numpy"):
+        sim = _ctu(name, backend=backend, **kw)
+        sim.run(max_steps=20)
+        runs.append(sim.cells.data.copy())
+    for field in ("density", "pressure"):
+        assert _close(runs[0][field]["value"], runs[1][field]["value"], 1e-10), field
+
+
+def test_ctu_quadrants_symmetric_and_half_the_steps():
+    # configuration 3 is symmetric under (x, y, u, v) -> (y, x, v, u)
+    sims = {}
+    for update, cfl in (("ctu", 0.9), ("hancock", 0.9)):
+        sim = scenes.create("quadrants", method="fvm", n=32, t_end=0.1, cfl=cfl, update=update)
+        sim.run()
+        sims[update] = sim
+    sim = sims["ctu"]
+    rho = sim.grid("density")
+    u, v = sim.grid("velocity.x"), sim.grid("velocity.y")
+    assert np.abs(rho - rho.T).max() < 1e-12
+    assert np.abs(u - v.T).max() < 1e-12
+    assert rho.min() > 0 and np.nanmin(sim.grid("pressure")) > 0
+    # the step is limited by the largest Courant number of one axis, not their sum
+    assert sims["ctu"].step_count < 0.6 * sims["hancock"].step_count
+    # and the two updates agree on the solution to within the discretisation error
+    diff = np.mean(np.abs(rho - sims["hancock"].grid("density")))
+    assert diff < 0.02, diff
+
+
+def test_ctu_conservation_periodic():
+    sim = scenes.create("quadrants", method="fvm", n=24, t_end=0.1, cfl=0.9, update="ctu")
+    sim.boundary = {s: "periodic" for s in ("x-", "x+", "y-", "y+")}
+    sim._plan_key = None
+    before = sim.totals()
+    sim.run()
+    after = sim.totals()
+    for k in ("mass", "momentum_x", "momentum_y", "energy"):
+        assert abs(after[k] - before[k]) < 1e-13 * max(abs(before[k]), 1.0), (k, before, after)
+
+
+def advection_l1(n, cfl, update="ctu"):
+    """A density wave carried along the diagonal (u = v = 1, uniform p) over one period of
+    the periodic unit square: the exact solution is the initial state."""
+    cells = cartesian_cells((n, n), 0.0, 1.0)
+    d = cells.data
+    x, y = d["coords"]["x"], d["coords"]["y"]
+    h = 1.0 / n
+
+    def average(x, y):  # cell average of 1 + 0.2 sin(2 pi (x + y))
+        k = 2 * np.pi
+        return 1.0 + 0.2 * np.sin(k * (x + y)) * (np.sin(k * h / 2) / (k * h / 2)) ** 2
+
+    d["density"]["value"] = average(x, y)
+    d["velocity"]["x"] = d["velocity"]["y"] = 1.0
+    d["pressure"]["value"] = 1.0
+    sim = Euler(cells, materials=IdealGas(1.4), lower=0.0, upper=1.0, boundary="periodic",
+                scheme="hllc-mc", cfl=cfl, t_end=1.0, update=update)
+    sim.run()
+    rho = sim.cells.data["density"]["value"]
+    return float(np.mean(np.abs(rho - average(x, y)))), sim.step_count, sim
+
+
+def test_ctu_diagonal_advection_second_order_at_courant_sum_above_one():
+    # cfl = 0.95 of max_d (|u_d| + c)/h: the Courant numbers of the two axes sum to 1.9,
+    # twice the limit of the unsplit MUSCL-Hancock update
+    e32, s32, _ = advection_l1(32, 0.95)
+    e64, s64, sim = advection_l1(64, 0.95)
+    c = np.sqrt(1.4 / 0.8)
+    # dt from the max over the axes (the sum would need twice the steps)
+    assert s64 <= 1.05 * 64 * (1.0 + c) / 0.95, s64
+    assert e64 < 2e-3, e64
+    assert e32 / e64 > 3.0, (e32, e64)  # second order (MC clips the extrema a little)
+    p = sim.cells.data["pressure"]["value"]
+    assert np.abs(p - 1.0).max() < 1e-10  # a contact: p and u stay uniform
+    assert np.abs(sim.cells.data["velocity"]["x"] - 1.0).max() < 1e-10
+
+
+def test_ctu_refused_in_3d_and_unknown_update_named():
+    with pytest.raises(InputError, match="3D"):
+        Euler(cartesian_cells((2, 2, 2), 0.0, 1.0), materials=IdealGas(1.4), lower=0.0,
+              upper=1.0, update="ctu")
+    with pytest.raises(InputError, match="hancock, ctu"):
+        scenes.create("quadrants", method="fvm", n=4, update="split")
