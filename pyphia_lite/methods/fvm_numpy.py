@@ -405,8 +405,8 @@ def _hancock_axis(st, W, rho, rc2, d, g, scale, Wo):
 
 
 def _predict_ctu(st, W, G, rho, rc2, hdt, h, sl):
-    r"""CTU normal predictor: per axis d and side s, :math:`W + s 	frac h2 g_d -
-    	frac{\Delta t}{2} A_d(W) g_d` into ``st.wface``; a cell with an inadmissible one
+    r"""CTU normal predictor: per axis d and side s, :math:`W + s \tfrac h2 g_d -
+    \tfrac{\Delta t}{2} A_d(W) g_d` into ``st.wface``; a cell with an inadmissible one
     falls back to first order."""
     D = st.dim
     wf = np.empty((len(W), D, 2, st.nvar))
@@ -484,7 +484,7 @@ def cons_to_W(st, U):
 def transverse(st, begin, end):
     r"""CTU transverse correction of the face states of cells ``[begin, end)``
     (Colella 1990; the 2D form of Saltzman 1994): the states of axis d, in conserved
-    variables, :math:`U_{d,\pm} \mathrel{-}= rac{\Delta t}{2V}\sum_{e
+    variables, :math:`U_{d,\pm} \mathrel{-}= \frac{\Delta t}{2V}\sum_{e
 e d}\sum_{f\in e}
     s_f A_f F^{(1)}_f` (fractions: :math:`F_lpha - lpha u_f`, as in :func:`update`),
     with :math:`F^{(1)}` the fluxes of :func:`flux_normal`; a corrected state that is
