@@ -494,10 +494,26 @@ PP_INLINE int64_t flux_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
     return flux_into(c, begin, end, c->flux);
 }
 
-/* CTU: fluxes of the normal predictor through interior faces [begin, end) */
+/* CTU: fluxes of the normal predictor through interior faces [begin, end); they
+ * enter the face states only through the half-step transverse correction, so the
+ * adaptive solver takes HLLC there (no exact solves) */
 PP_INLINE int64_t flux1_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
 {
-    return flux_into(c, begin, end, c->flux1);
+    pp_fvm_ctx cc = *c;
+    if (cc.riemann == 4) cc.riemann = 1;
+    return flux_into(&cc, begin, end, c->flux1);
+}
+
+/* conserved U of a primitive state W (the mixture closure E = xi p + eta + rho |u|^2 / 2) */
+PP_INLINE void prim_to_U(const pp_fvm_ctx *c, const double *W, double *U)
+{
+    int K = c->nmat, D = c->dim;
+    double rho = 0.0, ke = 0.0, alpha1[1] = {1.0}, xi, eta;
+    for (int k = 0; k < K; ++k) { U[k] = W[k]; rho += W[k]; }
+    for (int d = 0; d < D; ++d) { U[K + d] = rho * W[K + d]; ke += W[K + d] * W[K + d]; }
+    mixture(c, K > 1 ? W + K + D + 1 : alpha1, &xi, &eta);
+    U[K + D] = xi * W[K + D] + eta + 0.5 * rho * ke;
+    if (K > 1) for (int k = 0; k < K; ++k) U[K + D + 1 + k] = W[K + D + 1 + k];
 }
 
 /* primitive W from conserved U (no record written); returns 1 if W is admissible */
@@ -522,7 +538,6 @@ PP_INLINE int cons_to_W(const pp_fvm_ctx *c, const double *U, double *W)
 PP_INLINE int64_t transverse_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
 {
     int K = c->nmat, D = c->dim, nv = c->nvar, nf = nv + 1, nw = nv;
-    double zero[3] = {0.0, 0.0, 0.0};
     for (int64_t i = begin; i < end; ++i) {
         double acc[3][MAXV + 1];
         for (int d = 0; d < D; ++d) for (int v = 0; v < nf; ++v) acc[d][v] = 0.0;
@@ -543,10 +558,8 @@ PP_INLINE int64_t transverse_body(const pp_fvm_ctx *c, int64_t begin, int64_t en
             }
             for (int s = 0; s < 2; ++s) {
                 double *wf = c->wface + ((i * D + d) * 2 + s) * nw;
-                side_t S;
-                double U[MAXV], F[MAXV + 1], Wn[MAXV];
-                make_side(c, wf, zero, &S);
-                side_UF(c, &S, zero, U, F);
+                double U[MAXV], Wn[MAXV];
+                prim_to_U(c, wf, U);
                 for (int v = 0; v < nv; ++v) {
                     double tv = T[v];
                     if (K > 1 && v > K + D) tv -= U[v] * T[nv];

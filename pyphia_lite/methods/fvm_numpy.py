@@ -457,10 +457,12 @@ def flux(st, begin, end):
 
 def flux_normal(st, begin, end):
     """CTU: fluxes of the normal predictor through interior faces ``[begin, end)`` into
-    ``st.flux1`` (read before :func:`transverse` corrects the face states)."""
+    ``st.flux1`` (read before :func:`transverse` corrects the face states); the adaptive
+    solver takes HLLC here, as in ``fvm.c``."""
     faces = st.faces[begin:end]
     WL, WR, n = face_states(st, faces)
-    st.flux1[begin:end] = riemann(st, WL, WR, n)
+    solver = SOLVERS[1 if st.riemann == 4 else st.riemann]  # adaptive: HLLC here
+    st.flux1[begin:end] = solver(st, Sides(st, WL, n), Sides(st, WR, n), n)
 
 
 def prim_to_U(st, W):
