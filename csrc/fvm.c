@@ -315,8 +315,39 @@ PP_INLINE double limit(int limiter, double a, double b)
         double m = 2.0 * (aa < ab ? aa : ab), h = 0.5 * fabs(a + b);
         return s * (m < h ? m : h);
     }
+    case 5: {                                                     /* superbee */
+        double m1 = 2.0 * aa < ab ? 2.0 * aa : ab, m2 = aa < 2.0 * ab ? aa : 2.0 * ab;
+        return s * (m1 > m2 ? m1 : m2);
+    }
     default: return 2.0 * a * b / (a + b);                        /* van Leer */
     }
+}
+
+/* characteristic MC (limiter 4): the mean backward and forward differences a, b of the
+ * primitive state along axis d projected on the waves of A_d(W) -- acoustic
+ * w_-+ = (dp -+ rho c du_d) / (2 c^2), entropy w_k = d(arho_k) - (arho_k / rho) dp / c^2,
+ * shear du_e and fractions d(alpha_k) -- MC on the acoustic, shear and fraction waves,
+ * superbee on the entropy waves (a sharper contact, after Roe 1985), and back:
+ * d(arho_k) = w_k + (arho_k / rho)(w_- + w_+), du_d = (w_+ - w_-) c / rho,
+ * dp = c^2 (w_- + w_+) (Toro 2009, sec. 14.4.3; Colella & Woodward 1984) */
+PP_INLINE void limit_characteristic(const pp_fvm_ctx *c, const double *W, double rho,
+                                    double rc2, int d, const double *a, const double *b,
+                                    double *g)
+{
+    int K = c->nmat, D = c->dim, nw = c->nvar;
+    double c2 = rc2 / rho, cs = sqrt(c2), z = rho * cs, i2 = 0.5 / c2;
+    int u = K + d, p = K + D;
+    double am = (a[p] - z * a[u]) * i2, ap = (a[p] + z * a[u]) * i2;
+    double bm = (b[p] - z * b[u]) * i2, bp = (b[p] + z * b[u]) * i2;
+    double wm = limit(2, am, bm), wp = limit(2, ap, bp);
+    for (int v = 0; v < nw; ++v) g[v] = limit(2, a[v], b[v]);   /* shear, fractions */
+    for (int k = 0; k < K; ++k) {
+        double y = W[k] / rho;
+        double ek = limit(5, a[k] - y * a[p] / c2, b[k] - y * b[p] / c2);
+        g[k] = ek + y * (wm + wp);
+    }
+    g[u] = (wp - wm) * cs / rho;
+    g[p] = c2 * (wm + wp);
 }
 
 /* is a primitive state admissible (rho_k >= 0, rho > 0, alpha in [0,1], c^2 > 0)? */
@@ -386,17 +417,19 @@ PP_INLINE int64_t predict_body(const pp_fvm_ctx *c, int64_t begin, int64_t end)
             if (nax > 0.0) { for (int v = 0; v < nw; ++v) sp[ax][v] += (Wj[v] - W[v]) * inv; np_[ax]++; }
             else { for (int v = 0; v < nw; ++v) sm[ax][v] += (Wj[v] - W[v]) * inv; nm_[ax]++; }
         }
-        for (int d = 0; d < D; ++d) {
-            if (np_[d] == 0 || nm_[d] == 0) continue;
-            double ip = 1.0 / np_[d], im = 1.0 / nm_[d];
-            for (int v = 0; v < nw; ++v) G[d][v] = limit(c->limiter, sm[d][v] * im, sp[d][v] * ip);
-        }
-        /* Hancock predictor in primitive variables: W - dt/2 sum_d A_d(W) G_d */
         double rho = 0.0;
         for (int k = 0; k < K; ++k) rho += W[k];
         double alpha1[1] = {1.0}, xi, eta;
         mixture(c, K > 1 ? W + K + D + 1 : alpha1, &xi, &eta);
         double p = W[K + D], rc2 = ((1.0 + xi) * p + eta) / xi;
+        for (int d = 0; d < D; ++d) {
+            if (np_[d] == 0 || nm_[d] == 0) continue;
+            double ip = 1.0 / np_[d], im = 1.0 / nm_[d];
+            for (int v = 0; v < nw; ++v) { sm[d][v] *= im; sp[d][v] *= ip; }
+            if (c->limiter == 4) limit_characteristic(c, W, rho, rc2, d, sm[d], sp[d], G[d]);
+            else for (int v = 0; v < nw; ++v) G[d][v] = limit(c->limiter, sm[d][v], sp[d][v]);
+        }
+        /* Hancock predictor in primitive variables: W - dt/2 sum_d A_d(W) G_d */
         double hdt = 0.5 * c->dt, h = ld(rec + c->off_size);
         if (c->ctu) {
             /* CTU: the normal predictor of each axis alone, W -+ h/2 G_d - dt/2 A_d G_d */

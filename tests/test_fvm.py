@@ -241,3 +241,19 @@ def test_shock_bubble_small():
     assert he.min() >= -1e-12 and he.max() <= 1 + 1e-12
     assert centroid() > x0 + 0.02  # the shock pushes the bubble downstream
     assert (d["pressure"]["value"] > 0).all()
+
+
+def test_characteristic_mc_sharpens_strong_blast_contact_and_keeps_sod_and_123():
+    # Toro's test 3 at N = 400: the contact behind the strong shock carries 3/4 of the
+    # MC error; characteristic limiting with superbee on the entropy wave (adaptive-cmc)
+    # takes L1(rho) from 3.03e-2 to 1.97e-2 (PyClaw Roe + MC: 2.5e-2, issue 22), Sod
+    # from 8.6e-4 to 6.6e-4; the 123 problem moves from 1.89e-3 to 2.03e-3
+    from pyphia_lite.exact.riemann import TORO_TESTS
+
+    bounds = {1: 7.0e-4, 2: 2.1e-3, 3: 2.1e-2, 4: 1.9e-2}
+    for test, bound in bounds.items():
+        T = TORO_TESTS[test]
+        sim = run_riemann(400, T["left"], T["right"], T["x0"], T["t_end"], scheme="adaptive-cmc")
+        assert (sim.cells.data["pressure"]["value"] > 0).all()
+        err = density_l1(sim, T["left"], T["right"], T["x0"], T["t_end"])
+        assert err < bound, (test, err)

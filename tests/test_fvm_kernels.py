@@ -10,7 +10,7 @@ from pyphia_lite.errors import DivergenceError, InputError
 from pyphia_lite.methods import euler, fvm_numpy
 
 SCHEMES = ([f"{s}-mc" for s in euler.RIEMANN_SOLVERS]
-           + [f"hllc-{lim}" for lim in ("o1", "minmod", "vanleer")])
+           + [f"hllc-{lim}" for lim in ("o1", "minmod", "vanleer", "cmc")] + ["adaptive-cmc"])
 CASES = {
     "1d": ("riemann", dict(n=40, left=(1.0, 0.75, 1.0), right=(0.125, 0.0, 0.1), x0=0.3)),
     "1d_strong": ("riemann", dict(n=40, left=(1.0, 0.0, 1000.0), right=(1.0, 0.0, 0.01),

@@ -28,8 +28,10 @@ Numerics
 --------
 * MUSCL-Hancock in primitive variables (van Leer 1984; Toro 2009, sec. 14.4),
   unsplit in 2D/3D; limiters minmod, MC (van Leer 1977) and van Leer; first order
-  (``o1``).  Slopes per axis from the mean backward/forward differences over the
-  face neighbours, so a face with two neighbours (adapted meshes) works.
+  (``o1``); ``cmc``, characteristic MC: the differences projected on the waves of the
+  axis (acoustic, entropy, shear, fractions), MC on each but superbee on the entropy
+  waves (sharper contacts), and back.  Slopes per axis from the mean backward/forward
+  differences over the face neighbours, so a face with two neighbours (adapted meshes) works.
 * Riemann solvers: exact (Toro 2009, ch. 4, stiffened gas per side), HLLC (Toro,
   Spruce & Speares 1994), HLL (Harten, Lax & van Leer 1983) and Rusanov, with
   pressure-based wave speeds (Toro 2009, sec. 10.5.2).
@@ -71,7 +73,7 @@ from pyphia_lite.methods import fvm_numpy
 from pyphia_lite.simulation import Simulation, StateCheck, field_columns
 
 RIEMANN_SOLVERS = ("exact", "hllc", "hll", "rusanov", "adaptive")
-LIMITERS = ("o1", "minmod", "mc", "vanleer")
+LIMITERS = ("o1", "minmod", "mc", "vanleer", "cmc")
 #: the most accurate robust second-order combination (see the README tables)
 DEFAULT_SCHEME = "adaptive-mc"
 #: the largest stable unsplit CFL number ``dt * max sum_d (|u_d| + c)/h`` of every scheme

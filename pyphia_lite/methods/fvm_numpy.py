@@ -298,7 +298,8 @@ def riemann(st, WL, WR, n):
 
 def limit(limiter, a, b):
     """Slope limiters on backward/forward slopes: 1 minmod, 2 MC (van Leer 1977),
-    3 van Leer (harmonic); zero where the slopes differ in sign."""
+    3 van Leer (harmonic), 5 superbee (Roe 1985); zero where the slopes differ in sign
+    (4, characteristic MC, is :func:`limit_characteristic`)."""
     same = a * b > 0.0
     s = np.sign(a)
     aa, ab = np.abs(a), np.abs(b)
@@ -306,10 +307,39 @@ def limit(limiter, a, b):
         g = s * np.minimum(aa, ab)
     elif limiter == 2:
         g = s * np.minimum(2.0 * np.minimum(aa, ab), 0.5 * np.abs(a + b))
+    elif limiter == 5:
+        g = s * np.maximum(np.minimum(2.0 * aa, ab), np.minimum(aa, 2.0 * ab))
     else:
         with np.errstate(invalid="ignore", divide="ignore"):
             g = 2.0 * a * b / (a + b)
     return np.where(same, g, 0.0)
+
+
+def limit_characteristic(st, W, rho, rc2, d, a, b):
+    r"""Characteristic MC (limiter 4) of the backward/forward differences ``a, b`` (n, nw)
+    along axis d: projected on the waves of :math:`A_d(W)` -- acoustic
+    :math:`w_\mp = (\delta p \mp \rho c\, \delta u_d)/(2c^2)`, entropy
+    :math:`w_k = \delta(\alpha\rho)_k - (\alpha\rho)_k/\rho\; \delta p/c^2`, shear and
+    fraction differences as they are -- MC on the acoustic, shear and fraction waves,
+    superbee on the entropy waves (a sharper contact), and back (Toro 2009, sec. 14.4.3)."""
+    K, D = st.nmat, st.dim
+    c2 = rc2 / rho
+    cs = np.sqrt(c2)
+    z = rho * cs
+    u, p = K + d, K + D
+
+    def acoustic(x):
+        return (x[:, p] - z * x[:, u]) * 0.5 / c2, (x[:, p] + z * x[:, u]) * 0.5 / c2
+
+    (am, ap), (bm, bp) = acoustic(a), acoustic(b)
+    wm, wp = limit(2, am, bm), limit(2, ap, bp)
+    g = limit(2, a, b)
+    y = W[:, :K] / rho[:, None]
+    ek = limit(5, a[:, :K] - y * (a[:, p] / c2)[:, None], b[:, :K] - y * (b[:, p] / c2)[:, None])
+    g[:, :K] = ek + y * (wm + wp)[:, None]
+    g[:, u] = (wp - wm) * cs / rho
+    g[:, p] = c2 * (wm + wp)
+    return g
 
 
 def admissible(st, W):
@@ -369,11 +399,17 @@ def predict(st, begin, end):
     with np.errstate(invalid="ignore", divide="ignore"):
         back = sums[:, :, 0] * (1.0 / cnt[:, :, 0])[..., None]
         fore = sums[:, :, 1] * (1.0 / cnt[:, :, 1])[..., None]
-    G = np.where(have[..., None], limit(st.limiter, back, fore), 0.0)
     rho = W[:, :K].sum(axis=1)
     xi, eta = mixture(st, fractions(st, W))
     p = W[:, K + D]
     rc2 = ((1.0 + xi) * p + eta) / xi
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if st.limiter == 4:
+            lim = np.stack([limit_characteristic(st, W, rho, rc2, d, back[:, d], fore[:, d])
+                            for d in range(D)], axis=1)
+        else:
+            lim = limit(st.limiter, back, fore)
+    G = np.where(have[..., None], lim, 0.0)
     hdt = 0.5 * st.dt
     h = arr["size"]["value"]
     if st.ctu:

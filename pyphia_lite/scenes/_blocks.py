@@ -14,7 +14,7 @@ parameter_block("fvm_numerics", """
 scheme : str [-]
     Riemann solver and limiter as ``solver-limiter``: solver ``exact``, ``hllc``,
     ``hll``, ``rusanov`` or ``adaptive``; limiter ``o1`` (first order), ``minmod``,
-    ``mc`` or ``vanleer``.
+    ``mc``, ``vanleer`` or ``cmc`` (characteristic MC, superbee on contacts).
 cfl : float [-]
     Courant number of the unsplit scheme (refused above 1).
 """)

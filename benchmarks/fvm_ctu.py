@@ -1,0 +1,114 @@
+"""Steps, time and error of the 2D unsplit updates: MUSCL-Hancock against corner transport
+upwind (CTU, Colella 1990), side by side on the issue's quadrants problem.
+
+Lax & Liu configuration 3 with the interfaces at (0.8, 0.8), t = 0.8, on n^2 cells (200^2),
+one thread: ``update=hancock`` at the scene's cfl 0.6 and at 0.9, ``update=ctu`` at 0.9
+(the CFL of CTU is on the largest Courant number of one axis, MUSCL-Hancock's on their
+sum).  Each wall time is the best of ``--repeat`` runs, interleaved (a shared machine).
+The error is L1(rho) against a fine reference of the same problem (``--ref-n``^2 cells,
+MUSCL-Hancock at cfl 0.6, averaged over the blocks of ref-n/n x ref-n/n fine cells of each
+coarse cell); ``--ref`` caches it as a .npy file.  PyClaw's figures (unsplit Roe + MC with
+transverse waves, CFL 0.9, on this machine: 418 steps, 8.9 s) are the issue's record;
+``--pyclaw FILE.npz`` (from ``benchmarks/pyclaw_quadrants.py`` run in a separate venv with
+clawpack, never a dependency) adds a measured row.
+
+Writes ``benchmarks/results/fvm_ctu.md``.
+Run: ``.venv/bin/python benchmarks/fvm_ctu.py [--n 200 --ref-n 600 --repeat 2]``.
+"""
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pyphia_lite import scenes, tasks
+
+RESULTS = Path(__file__).resolve().parent / "results"
+PROBLEM = dict(t_end=0.8, x0=0.8, y0=0.8)
+RUNS = (("hancock", 0.6), ("hancock", 0.9), ("ctu", 0.9))
+
+
+def run(n, update, cfl):
+    """(density grid, steps, wall time) of one quadrants run."""
+    sim = scenes.create("quadrants", method="fvm", n=n, update=update, cfl=cfl, **PROBLEM)
+    t0 = time.perf_counter()
+    sim.run()
+    return sim.grid("density"), sim.step_count, time.perf_counter() - t0
+
+
+def block_average(fine, n):
+    """Average of a (m, m) grid over (m/n x m/n) blocks: the (n, n) coarse cell means."""
+    m = fine.shape[0]
+    if m % n:
+        raise SystemExit(f"--ref-n {m} must be a multiple of --n {n}")
+    k = m // n
+    return fine.reshape(n, k, n, k).mean(axis=(1, 3))
+
+
+def reference(ref_n, path):
+    if path and Path(path).exists():
+        ref = np.load(path)
+        if ref.shape == (ref_n, ref_n):
+            return ref, None
+    ref, steps, wall = run(ref_n, "hancock", 0.6)
+    if path:
+        np.save(path, ref)
+    return ref, (steps, wall)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--ref-n", type=int, default=600)
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--ref", default="", help="cache the reference grid in this .npy file")
+    ap.add_argument("--pyclaw", default="", help=".npz from benchmarks/pyclaw_quadrants.py")
+    args = ap.parse_args(argv)
+    tasks.set_threads(1)
+    n = args.n
+    load0 = os.getloadavg()
+    ref, ref_cost = reference(args.ref_n, args.ref)
+    coarse_ref = block_average(ref, n)
+    rows = {}
+    for _ in range(args.repeat):
+        for update, cfl in RUNS:
+            rho, steps, wall = run(n, update, cfl)
+            old = rows.get((update, cfl))
+            rows[update, cfl] = (rho, steps, min(wall, old[2]) if old else wall)
+    load1 = os.getloadavg()
+    lines = ["# 2D unsplit updates: MUSCL-Hancock and corner transport upwind", "",
+             f"`.venv/bin/python benchmarks/fvm_ctu.py --n {n} --ref-n {args.ref_n} "
+             f"--repeat {args.repeat}`: quadrants (configuration 3, interfaces at 0.8, "
+             f"t = 0.8), {n}^2 cells, one thread, wall = best of {args.repeat} interleaved "
+             f"runs; load average {load0[0]:.1f} at the start, {load1[0]:.1f} at the end "
+             "(a shared 2-core machine: times are loaded, compare within the table).", "",
+             f"L1(rho) against the {args.ref_n}^2 MUSCL-Hancock run (cfl 0.6) averaged "
+             f"onto the {n}^2 cells; x = y symmetry: max |rho - rho^T|.", "",
+             "| update | cfl | steps | wall [s] | wall / step [ms] | L1(rho) | symmetry |",
+             "|---|---|---|---|---|---|---|"]
+    for (update, cfl), (rho, steps, wall) in rows.items():
+        l1 = float(np.mean(np.abs(rho - coarse_ref)))
+        sym = float(np.abs(rho - rho.T).max())
+        lines.append(f"| {update} | {cfl} | {steps} | {wall:.2f} | {1e3 * wall / steps:.2f} | "
+                     f"{l1:.4e} | {sym:.1e} |")
+    if args.pyclaw:
+        z = np.load(args.pyclaw)
+        rho = z["density"]
+        l1 = float(np.mean(np.abs(rho - coarse_ref)))
+        lines.append(f"| PyClaw Roe + MC, transverse (measured) | 0.9 | {int(z['steps'])} | "
+                     f"{float(z['wall']):.2f} | {1e3 * float(z['wall']) / int(z['steps']):.2f} | "
+                     f"{l1:.4e} | {float(np.abs(rho - rho.T).max()):.1e} |")
+    lines.append("| PyClaw Roe + MC, transverse (issue 22's record, another load) | 0.9 | 418 | "
+                 "8.9 | 21.3 | | |")
+    if ref_cost:
+        lines += ["", f"Reference: {ref_cost[0]} steps, {ref_cost[1]:.0f} s."]
+    lines.append("")
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "fvm_ctu.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
