@@ -10,7 +10,8 @@ runs, the least disturbed):
    step minus the time of its C stages called directly on the same state;
 3. work-precision: L1(rho) of Sod (t = 0.2) against exact cell averages vs wall time,
    every scheme, N = 100 ... 3200 (and SPH's Sod points when the SPH method exists);
-4. Toro's tests 1-5 with the default scheme, N = 100 ... 3200;
+4. Toro's tests 1-5 with the default scheme and adaptive-cmc, N = 100 ... 3200
+   (`--toro`: only this section, rewritten in place);
 5. the water-air shock tube against the exact stiffened-gas solution, with orders;
 6. the Sedov 2D shock radius against the self-similar solution.
 
@@ -127,12 +128,12 @@ def sph_points(sizes):
     return out
 
 
-def toro_table(sizes):
+def toro_table(sizes, scheme=DEFAULT_SCHEME):
     rows = {}
     for k, T in TORO_TESTS.items():
         for n in sizes:
             sim = scenes.create("riemann", method="fvm", n=n, left=T["left"], right=T["right"],
-                                x0=T["x0"], t_end=T["t_end"])
+                                x0=T["x0"], t_end=T["t_end"], scheme=scheme)
             sim.run()
             d = sim.cells.data
             edges = np.linspace(0.0, 1.0, n + 1)
@@ -142,6 +143,36 @@ def toro_table(sizes):
                       .all())
             rows[k, n] = (float(np.mean(np.abs(d["density"]["value"] - rho))), ok)
     return rows
+
+
+TORO_SCHEMES = (DEFAULT_SCHEME, "adaptive-cmc")
+
+
+def toro_lines(sizes):
+    """The Toro section: the default scheme and the characteristic limiter, one table each."""
+    lines = []
+    for scheme in TORO_SCHEMES:
+        toro = toro_table(sizes, scheme)
+        lines += [f"## Toro's tests 1-5 ({scheme}): L1(rho), all runs positive and finite: "
+                  f"{all(ok for _, ok in toro.values())}", "",
+                  "| test | " + " | ".join(f"N={n}" for n in sizes) + " |",
+                  "|---|" + "---|" * len(sizes)]
+        for k in TORO_TESTS:
+            lines.append(f"| {k} | " + " | ".join(f"{toro[k, n][0]:.3e}" for n in sizes) + " |")
+        lines.append("")
+    return lines
+
+
+def rewrite_toro(sizes):
+    """``--toro``: recompute only the Toro section of an existing fvm.md."""
+    path = RESULTS / "fvm.md"
+    old = path.read_text().split("\n")
+    start = next(i for i, t in enumerate(old) if t.startswith("## Toro's tests"))
+    end = next(i for i, t in enumerate(old) if i > start and t.startswith("## ")
+               and not t.startswith("## Toro's tests"))
+    new = old[:start] + toro_lines(sizes) + old[end:]
+    path.write_text("\n".join(new))
+    print("\n".join(new[start:start + len(new) - len(old) + end - start]))
 
 
 def water_air_table(sizes):
@@ -212,9 +243,13 @@ def chart(rows, sph, sizes, schemes, path):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes (smoke run)")
+    ap.add_argument("--toro", action="store_true",
+                    help="recompute only the Toro section of results/fvm.md")
     args = ap.parse_args(argv)
     quick = args.quick
     sizes = [100, 200, 400] if quick else [100, 200, 400, 800, 1600, 3200]
+    if args.toro:
+        return rewrite_toro(sizes)
     repeat = 1 if quick else 3
     RESULTS.mkdir(exist_ok=True)
     lines = ["# Euler finite volumes: speed and accuracy", "",
@@ -253,14 +288,7 @@ def main(argv=None):
         lines.append("| SPH | " + " | ".join(f"{sph[n][0]:.3e}" for n in sizes) + " | |")
     lines.append("")
 
-    toro = toro_table(sizes)
-    lines += [f"## Toro's tests 1-5 ({DEFAULT_SCHEME}): L1(rho), all runs positive and finite: "
-              f"{all(ok for _, ok in toro.values())}", "",
-              "| test | " + " | ".join(f"N={n}" for n in sizes) + " |",
-              "|---|" + "---|" * len(sizes)]
-    for k in TORO_TESTS:
-        lines.append(f"| {k} | " + " | ".join(f"{toro[k, n][0]:.3e}" for n in sizes) + " |")
-    lines.append("")
+    lines += toro_lines(sizes)
 
     wa = water_air_table(sizes)
     lines += [f"## Water-air shock tube ({DEFAULT_SCHEME}): L1(rho) against "
