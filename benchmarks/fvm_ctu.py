@@ -69,8 +69,6 @@ def main(argv=None):
     tasks.set_threads(1)
     n = args.n
     load0 = os.getloadavg()
-    ref, ref_cost = reference(args.ref_n, args.ref)
-    coarse_ref = block_average(ref, n)
     rows = {}
     for _ in range(args.repeat):
         for update, cfl in RUNS:
@@ -78,6 +76,8 @@ def main(argv=None):
             old = rows.get((update, cfl))
             rows[update, cfl] = (rho, steps, min(wall, old[2]) if old else wall)
     load1 = os.getloadavg()
+    ref, ref_cost = reference(args.ref_n, args.ref)
+    coarse_ref = block_average(ref, n)
     lines = ["# 2D unsplit updates: MUSCL-Hancock and corner transport upwind", "",
              f"`.venv/bin/python benchmarks/fvm_ctu.py --n {n} --ref-n {args.ref_n} "
              f"--repeat {args.repeat}`: quadrants (configuration 3, interfaces at 0.8, "
