@@ -522,9 +522,8 @@ def cons_to_W(st, U):
 def transverse(st, begin, end):
     r"""CTU transverse correction of the face states of cells ``[begin, end)``
     (Colella 1990; the 2D form of Saltzman 1994): the states of axis d, in conserved
-    variables, :math:`U_{d,\pm} \mathrel{-}= \frac{\Delta t}{2V}\sum_{e
-e d}\sum_{f\in e}
-    s_f A_f F^{(1)}_f` (fractions: :math:`F_lpha - lpha u_f`, as in :func:`update`),
+    variables, :math:`U_{d,\pm} \mathrel{-}= \frac{\Delta t}{2V}\sum_{e\ne d}\sum_{f\in e}
+    s_f A_f F^{(1)}_f` (fractions: :math:`F_\alpha - \alpha u_f`, as in :func:`update`),
     with :math:`F^{(1)}` the fluxes of :func:`flux_normal`; a corrected state that is
     not admissible keeps its normal predictor."""
     K, D, nv = st.nmat, st.dim, st.nvar
