@@ -25,8 +25,10 @@ $(STAMP): $(PY) $(BUILD_INPUTS)
 
 install: $(STAMP)
 
+# a coupled scene, small: a shock tube whose left part is an Euler mesh and right part SPH
+# particles (waves and matter cross the interface at x = 0.6), drawn with the exact solution
 demo: $(STAMP)
-	$(PY) -m pyphia_lite run riemann --set method=fvm --set n=400 --out out/demo.h5 --plot out/demo.png
+	$(PY) -m pyphia_lite run coupled_riemann --snapshots 20 --out out/demo.h5 --plot out/demo.png --gif out/demo.gif
 
 test: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"

@@ -9,7 +9,9 @@ rough cost of its default run.
 of the parameter's default: int, float, bool as 0/1/true/false, a tuple as
 comma-separated numbers, else a string), ``--out FILE.h5`` (default
 ``SCENE.h5``; its folder is created), ``--plot FILE.png`` (its folder is created
-and its format checked before the run starts), ``--threads N`` (per rank under MPI;
+and its format checked before the run starts), ``--gif FILE.gif`` (an animation, one
+frame per snapshot, each drawn as ``--plot`` draws the end: ``restart.replay`` and
+``plot.save_animation``; serial runs), ``--threads N`` (per rank under MPI;
 default there: the node's cores shared by its ranks), ``--snapshots K``,
 ``--quiet``, ``--restart FILE.h5`` (resume from the file's last snapshot; the
 scene may be omitted; without ``--out`` the restarted run appends its snapshots
@@ -198,9 +200,9 @@ def cmd_list(args):
     return 0
 
 
-def check_plot_path(path):
+def check_plot_path(path, option="--plot"):
     """Refuse, before the run, a ``--plot`` file matplotlib cannot write (its format
-    from the suffix); create its folder, as ``--out`` does."""
+    from the suffix; ``--gif``: an animated GIF); create its folder, as ``--out`` does."""
     from pathlib import Path
 
     suffix = Path(path).suffix.lower().lstrip(".")
@@ -209,15 +211,16 @@ def check_plot_path(path):
     matplotlib.use("Agg")  # a command line draws off screen, display or not
     from matplotlib.figure import Figure
 
-    formats = Figure().canvas.get_supported_filetypes()
+    formats = {"gif"} if option == "--gif" else Figure().canvas.get_supported_filetypes()
     if suffix not in formats:
-        raise InputError(f"--plot {path}: the file's suffix names no picture format "
-                         f"matplotlib writes; use one of .{', .'.join(sorted(formats))} "
-                         f"(e.g. run.png)")
+        example = "run.gif" if option == "--gif" else "run.png"
+        raise InputError(f"{option} {path}: the file's suffix names no picture format "
+                         f"matplotlib writes here; use one of .{', .'.join(sorted(formats))} "
+                         f"(e.g. {example})")
     try:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(f"--plot {path}: cannot create its folder: {exc}") from None
+        raise InputError(f"{option} {path}: cannot create its folder: {exc}") from None
 
 
 def cmd_run(args):
@@ -241,6 +244,12 @@ def _run(args, comm):
     method = None
     if args.plot:
         check_plot_path(args.plot)  # before the run, not after it
+    if args.gif:
+        if comm is not None:
+            raise InputError("--gif draws the frames serially: run without mpiexec, or draw "
+                             "them from the file afterwards, plot.save_animation(s.picture() "
+                             "for s in restart.replay('RUN.h5'))")
+        check_plot_path(args.gif, "--gif")
     if args.restart:
         from pyphia_lite.restart import read_header, resume
 
@@ -326,6 +335,13 @@ def _run(args, comm):
             plot.save(ax, args.plot)
         if not args.quiet:
             print(f"wrote {args.plot}")
+    if args.gif:  # one frame per snapshot of the file, each drawn as --plot draws the end
+        from pyphia_lite import plot
+        from pyphia_lite.restart import replay
+
+        frames = plot.save_animation((s.picture() for s in replay(out)), args.gif)
+        if not args.quiet:
+            print(f"wrote {args.gif} ({frames} frames, one per snapshot)")
     return 0
 
 
@@ -430,6 +446,9 @@ def build_parser():
     r.add_argument("--plot", metavar="FILE.png",
                    help="write a picture of the final state (its folder is created, its "
                         "format checked before the run)")
+    r.add_argument("--gif", metavar="FILE.gif",
+                   help="write an animation of the run, one frame per snapshot (each drawn as "
+                        "--plot draws the end; serial runs)")
     r.add_argument("--threads", type=int, help="threads of the task manager (per rank under "
                                                "MPI; default: the cores shared by the ranks)")
     r.add_argument("--snapshots", type=int, default=None,

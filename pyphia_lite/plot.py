@@ -399,6 +399,53 @@ def save(sim_or_ax, path, *, dpi=120):
     return path
 
 
+def save_animation(figures, path, *, fps=4, dpi=100):
+    """Write ``figures`` as the frames of an animated GIF through matplotlib's
+    ``PillowWriter`` (Pillow comes with matplotlib); its folder is created.
+
+    Parameters
+    ----------
+    figures : iterable of Figure or Axes
+        The frames in order, each drawn as :func:`save` would draw it (``sim.picture()``
+        of each snapshot, :func:`pyphia_lite.restart.replay`); each is grabbed at the
+        first one's size and closed, so a long run holds one figure at a time.
+    path : str or Path
+        The ``.gif`` file.
+    fps : float
+        Frames per second of the animation.
+    dpi : float
+        Resolution of every frame.
+
+    Returns
+    -------
+    int
+        The number of frames written.
+    """
+    from pathlib import Path
+
+    from matplotlib.animation import PillowWriter
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    writer, size, count = PillowWriter(fps=fps), None, 0
+    for frame in figures:
+        fig = getattr(frame, "figure", frame)
+        if size is None:
+            size = fig.get_size_inches()
+            writer.setup(fig, str(path), dpi=dpi)
+        else:  # the writer grabs its ``fig``: this frame's, at the first one's size
+            fig.set_size_inches(size)
+            writer.fig = fig
+        if fig.get_layout_engine() is None:
+            fig.tight_layout()
+        writer.grab_frame()
+        _pyplot().close(fig)
+        count += 1
+    if count == 0:
+        raise ValueError(f"{path}: no frames to animate")
+    writer.finish()
+    return count
+
+
 # ---- parallel ownership (MPI layer) ------------------------------------------------
 def ownership(array, generators=None, *, ax=None, title=None, s=None, units=None,
               legend=True):

@@ -13,7 +13,9 @@ same steps as the run that went on.  The ``vertices`` of a mesh
 again.  The parallel state saved with the snapshot (generators, weights, options) is
 returned for a :class:`~pyphia_lite.parallel.decomposition.Decomposition`; it
 is used when the number of ranks is the one that wrote it, otherwise new
-generators are laid over the domain.  Works serially as well.
+generators are laid over the domain.  Works serially as well.  ``resume(path,
+snapshot=k)`` rebuilds the k-th snapshot instead, and ``replay(path)`` yields the
+simulation at each snapshot in turn (the frames of ``run --gif``).
 
 Layering: a restart rebuilds a scene, so it sits above the scenes, beside the command
 line (``pyphia_lite.parallel.restart`` re-exports it for old imports); it imports the
@@ -62,8 +64,9 @@ def records_for(storage, records, name):
     return out
 
 
-def resume(path, overrides=None):
-    """The simulation of ``path``'s last complete snapshot and its saved parallel state.
+def resume(path, overrides=None, snapshot=-1):
+    """The simulation of ``path``'s last complete snapshot (``snapshot``: another one, by
+    its index in the file) and its saved parallel state.
 
     Returns
     -------
@@ -82,7 +85,7 @@ def resume(path, overrides=None):
     sim = scenes.create(scene, **params)
     run = io.load(path)
     try:
-        snap = run[-1]
+        snap = run[snapshot]
         prepare = getattr(sim, "prepare_restore", None)
         if prepare is not None:  # e.g. a run that changed method (coupling.switch)
             prepare(snap)
@@ -125,3 +128,17 @@ def resume(path, overrides=None):
     finally:
         run.close()
     return sim, state
+
+
+def replay(path, overrides=None):
+    """Every complete snapshot of ``path`` in turn, as the simulation :func:`resume`
+    rebuilds at it: what the pictures of a run's output times are drawn from (``run
+    --gif``: ``plot.save_animation(sim.picture() for sim in replay(path))``).  One
+    simulation is alive at a time; serial."""
+    from pyphia_lite import io
+
+    with io.load(path) as run:
+        count = len(run)
+    for k in range(count):
+        yield resume(path, overrides, snapshot=k)[0]
+

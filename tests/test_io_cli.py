@@ -211,6 +211,46 @@ def test_cli_plot_into_a_missing_folder_and_a_bad_format_refused_before_the_run(
     assert not out.exists()  # refused before the run, not after it
 
 
+def test_cli_gif_has_a_frame_per_snapshot_and_bad_suffix_is_refused_before_the_run(tmp_path):
+    """``run --gif``: one frame per snapshot of the file (the particles move, so the
+    first and last frames differ), as ``make demo`` writes it."""
+    from PIL import Image
+
+    gif = tmp_path / "anim" / "b.gif"
+    r = cli("run", "ballistic", "--set", "n=20", "--set", "t_end=0.2", "--set", "dt=0.05",
+            "--out", str(tmp_path / "b.h5"), "--snapshots", "4", "--gif", str(gif))
+    assert r.returncode == 0, r.stderr
+    assert f"wrote {gif} (5 frames" in r.stdout
+    with Image.open(gif) as im:
+        assert im.format == "GIF" and im.n_frames == 5
+        first = np.asarray(im.convert("RGB"))
+        im.seek(im.n_frames - 1)
+        last = np.asarray(im.convert("RGB"))
+    assert first.shape == last.shape and not np.array_equal(first, last)
+    out = tmp_path / "never.h5"
+    r = cli("run", "ballistic", "--out", str(out), "--gif", str(tmp_path / "b.png"))
+    assert r.returncode == 2 and "--gif" in r.stderr and ".gif" in r.stderr
+    assert not out.exists()
+
+
+def test_replay_rebuilds_every_snapshot_of_the_file(tmp_path):
+    """``restart.replay`` (the frames of ``--gif``) yields each snapshot's time, step and
+    records, in order."""
+    from pyphia_lite.restart import replay
+
+    sim = scenes.riemann(method="fvm", n=40, t_end=0.05)
+    sim.run(out=tmp_path / "r.h5", snapshots=3)
+    with load(tmp_path / "r.h5") as run:
+        expected = [(s.time, s.step, s["cells"]["density"]["value"].copy()) for s in run]
+    got = [(s.time, s.step_count, s.sets["cells"].data["density"]["value"].copy())
+           for s in replay(tmp_path / "r.h5")]
+    assert len(got) == len(expected) == 4
+    for (t, k, rho), (t2, k2, rho2) in zip(got, expected):
+        assert t == t2 and k == k2
+        np.testing.assert_array_equal(rho, rho2)
+    assert not np.array_equal(got[0][2], got[-1][2])
+
+
 def test_cli_restart_without_out_appends_and_says_so(tmp_path):
     def times(path):
         with load(path) as run:

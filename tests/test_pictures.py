@@ -164,3 +164,21 @@ def test_plot_works_on_loaded_snapshots(tmp_path):
         ax2 = plot.auto(run[-1]["cells"], title="loaded")
         assert ax2.get_title() == "loaded"
     plot._pyplot().close("all")
+
+
+def test_save_animation_grabs_every_figure_at_the_first_ones_size(tmp_path):
+    from PIL import Image
+
+    def figures():
+        for k, size in enumerate([(4.0, 3.0), (6.0, 2.0), (4.0, 3.0)]):
+            fig = plot._pyplot().figure(figsize=size)
+            fig.add_subplot().plot([0, 1], [0, k])
+            yield fig
+
+    assert plot.save_animation(figures(), tmp_path / "a" / "f.gif", dpi=50) == 3
+    with Image.open(tmp_path / "a" / "f.gif") as im:
+        assert im.n_frames == 3 and im.size == (200, 150)
+    assert plot._pyplot().get_fignums() == []  # each frame closed once grabbed
+    with pytest.raises(ValueError, match="no frames"):
+        plot.save_animation(iter(()), tmp_path / "empty.gif")
+
