@@ -9,6 +9,7 @@ builds the same pages with ``-D nb_execution_mode=off`` (tests/test_docs.py: the
 notebooks themselves run in tests/test_tutorials.py, through the same kind of kernel).
 """
 
+import re
 from pathlib import Path
 
 import pyphia_lite
@@ -40,6 +41,12 @@ numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
 numpydoc_xref_param_type = False
 nitpicky = True                   # every cross-reference must resolve: a broken one fails the build
+# ... except the links from the pages to the benchmark tables (benchmarks/results/*.md, what
+# the benchmark scripts write): they are not pages of the site (a clone and GitHub show them),
+# and tests/test_docs.py checks that every relative link of README.md and docs/*.md names a
+# file that exists
+nitpick_ignore_regex = [("myst", re.escape(str(Path(__file__).resolve().parent.parent
+                                                / "benchmarks" / "results")) + r"/.*")]
 
 # -- MyST and the notebooks ---------------------------------------------------------------
 myst_enable_extensions = ["dollarmath", "amsmath"]

@@ -163,8 +163,8 @@ def test_no_run_outputs_are_committed_and_new_ones_are_ignored():
     outputs = [f for f in tracked if f.endswith((".h5", ".xdmf", ".gif"))
                or (f.endswith(".png") and not f.startswith(("benchmarks/results/", "docs/")))]
     assert outputs == [], f"run outputs committed: {outputs}"
-    for path in ("sedov.h5", "sedov.xdmf", "run.png", "tutorials/run.h5", "out/demo.h5",
-                 "docs/_build/html/index.html"):
+    for path in ("sedov.h5", "sedov.xdmf", "run.png", "run.gif", "tutorials/run.h5",
+                 "tutorials/run.gif", "out/demo.h5", "out/demo.gif", "docs/_build/html/index.html"):
         assert _git("check-ignore", "-q", path).returncode == 0, f"{path} is not ignored"
 
 

@@ -64,3 +64,21 @@ def test_a_broken_reference_fails_the_build(tmp_path):
     r = sphinx(src, tmp_path / "out")
     assert r.returncode != 0
     assert "pyphia_lite.NoSuchClass" in r.stderr and "not found" in r.stderr
+
+
+#: a Markdown link or image: ``[text](target)`` / ``![alt](target)``
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
+
+
+@pytest.mark.parametrize("page", ["README.md", *sorted(p.relative_to(ROOT).as_posix()
+                                                        for p in DOCS.glob("*.md"))])
+def test_every_relative_link_names_a_file_that_exists(page):
+    """README.md and the pages of docs/ link the pages, the benchmark tables and the
+    pictures by relative paths (as a clone and GitHub show them); the site builds the pages
+    alone, so a link to a moved or renamed table fails here rather than nowhere."""
+    path = ROOT / page
+    text = re.sub(r"```.*?```", "", path.read_text(), flags=re.S)  # not inside code blocks
+    targets = [t.split("#", 1)[0] for t in LINK.findall(text)
+               if "://" not in t and not t.startswith(("#", "mailto:"))]
+    missing = [t for t in targets if t and not (path.parent / t).exists()]
+    assert not missing, f"{page} links to files that do not exist: {missing}"

@@ -2,7 +2,7 @@
 behind the shock against the exact 16, the shock position against t/3, the density
 ahead of the shock against 1 + t/r, and energy conservation (Noh 1987).
 
-Measured (n rings, 5 sectors, t = 0.6; README "Lagrange finite elements"):
+Measured (n rings, 5 sectors, t = 0.6; docs/lagrange.md):
 n = 50: plateau 12.4, shock 0.216; n = 100: 14.3, 0.209; n = 200: 15.2, 0.204;
 pre-shock density within 9.7 / 4.0 / 2.8 % of 1 + t/r; total energy kept to 3e-6.
 """

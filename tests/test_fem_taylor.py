@@ -4,7 +4,7 @@ Carina.jl TET15-P1 note, see pyphia_lite/scenes/fem_scenes.py), and volumetric
 locking.
 
 Coarse meshes here (n = 4 elements across the radius in 2D, 2 in 3D); the finer
-runs are `slow`.  The convergence table is in README.md ("Lagrange finite elements").
+runs are `slow`.  The convergence table is in docs/lagrange.md.
 """
 
 import pytest

@@ -389,7 +389,7 @@ def conservative_shares(particles, mesh, *, kernel="cubic", cell_eta=CELL_ETA,
     the scaling converges slowly and stops at ``tol`` or after ``max_iter`` steps
     (``info["consistency"]``: the largest relative deviation left).  The shares'
     first moment about an irregular cell's centroid is not controlled: there the
-    conversion is first order (README, "Coupling: conversions").  A particle with no
+    conversion is first order (docs/coupling.md, "Conversions").  A particle with no
     cell in reach is an InputError naming it.
     """
     p = np.ascontiguousarray(_records(particles))

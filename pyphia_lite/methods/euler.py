@@ -64,7 +64,7 @@ from pyphia_lite.simulation import Simulation, StateCheck, field_columns
 
 RIEMANN_SOLVERS = ("exact", "hllc", "hll", "rusanov", "adaptive")
 LIMITERS = ("o1", "minmod", "mc", "vanleer")
-#: the most accurate robust second-order combination (see the README tables)
+#: the most accurate robust second-order combination (see the tables of docs/euler.md)
 DEFAULT_SCHEME = "adaptive-mc"
 #: the largest stable unsplit CFL number ``dt * max sum_d (|u_d| + c)/h`` of every scheme
 CFL_LIMIT = 1.0

@@ -157,7 +157,7 @@ def sedov_sph(n=64, dim=2, gamma=5.0 / 3.0, energy=1.0, rho=1.0, t_end=0.1,
     particles only, the 4 nearest the centre of an even lattice, the 1 at it of an odd
     one; 2, the default: the 52 within 4 spacings, about as PySPH's example spreads it).
 
-    The defaults give the clean shell (issue 21; t = 0.1, README "Sedov blast"): with the
+    The defaults give the clean shell (issue 21; t = 0.1, docs/sph.md, "Sedov blast"): with the
     Cullen & Dehnen switch, Price's conductivity ``alpha_u = 1`` and the 2-spacing deposit
     the 100^2 run peaks at 3.60 (the exact post-shock density is 4) with a velocity noise
     of 0.0062 E, where the former defaults (Morris & Monaghan's switch, no conductivity,
