@@ -132,6 +132,12 @@ def orders(ns, errors):
     return out
 
 
+def assert_second_order(ns, errs, *context):
+    """Every field converges at order 1.9 or more over every interval of ``ns``."""
+    for key, o in orders(ns, errs).items():
+        assert min(o) >= 1.9, (*context, key, o, errs)
+
+
 def vec(d, name):
     return np.stack([d[name][a] for a in d.dtype[name].names], axis=1)
 
@@ -149,6 +155,22 @@ def mtp_errors(kind, dim, n, periodic=False, limiter="mc"):
            "energy": l1(d["energy"]["value"], EOS.energy(r2, p2), V),
            "pressure": l1(d["pressure"]["value"], p2, V)}
     return err, report, parts, mesh, (rho, u, p)
+
+
+def mtp_series(kind, dim, ns, periodic, round_trip=False):
+    """The errors of mesh -> particles at each n of ``ns`` (``round_trip``: of mesh ->
+    particles -> mesh against the cell averages), every conversion conserving to
+    CONSERVED."""
+    errs = []
+    for n in ns:
+        err, report, parts, mesh, exact = mtp_errors(kind, dim, n, periodic)
+        assert report.max_error < CONSERVED
+        if round_trip:
+            cells, report = particles_to_cells(parts, mesh, EOS)
+            assert report.max_error < CONSERVED
+            err = cell_errors(cells, mesh, exact)
+        errs.append(err)
+    return errs
 
 
 def cell_errors(cells, mesh, exact):
@@ -304,13 +326,7 @@ MTP_CASES = [("box", 1, (32, 64, 128), False), ("box", 2, (16, 32, 64), False),
 @pytest.mark.parametrize("kind,dim,ns,periodic", MTP_CASES,
                          ids=[f"{k}-{d}d" for k, d, _, _ in MTP_CASES])
 def test_mtp_converges_at_second_order(kind, dim, ns, periodic):
-    errs = []
-    for n in ns:
-        err, report, *_ = mtp_errors(kind, dim, n, periodic)
-        assert report.max_error < CONSERVED
-        errs.append(err)
-    for key, o in orders(ns, errs).items():
-        assert min(o) >= 1.9, (key, o, errs)
+    assert_second_order(ns, mtp_series(kind, dim, ns, periodic))
 
 
 PTM_CASES = [("box", 1, (32, 64, 128), False), ("box", 2, (16, 32, 64), False),
@@ -329,8 +345,7 @@ def test_ptm_from_a_lattice_converges_at_second_order(kind, dim, ns, periodic):
             if variant == "conservative":
                 assert report.max_error < CONSERVED
             errs.append(cell_errors(cells, mesh, cell_averages(mesh)))
-        for key, o in orders(ns, errs).items():
-            assert min(o) >= 1.9, (variant, key, o, errs)
+        assert_second_order(ns, errs, variant)
 
 
 def test_ptm_shepard_on_triangles_converges_at_second_order():
@@ -344,8 +359,7 @@ def test_ptm_shepard_on_triangles_converges_at_second_order():
         errs.append({"density": l1(got["density"], rho, mesh.volumes),
                      "velocity": l1(got["velocity"], u, mesh.volumes),
                      "energy": l1(got["energy"], EOS.energy(rho, p), mesh.volumes)})
-    for key, o in orders(ns, errs).items():
-        assert min(o) >= 1.9, (key, o, errs)
+    assert_second_order(ns, errs)
 
 
 def test_ptm_plain_sum_keeps_the_lattice_error():
@@ -374,14 +388,7 @@ RT_CASES = [("box", 1, (32, 64, 128), False), ("box", 2, (16, 32, 64), False),
                          ids=[f"{k}-{d}d" for k, d, _, _ in RT_CASES])
 def test_round_trip_converges_at_second_order(kind, dim, ns, periodic):
     """mesh -> particles -> mesh (conservative both ways) against the cell averages."""
-    errs = []
-    for n in ns:
-        _, rep1, parts, mesh, exact = mtp_errors(kind, dim, n, periodic)
-        cells, rep2 = particles_to_cells(parts, mesh, EOS)
-        assert rep1.max_error < CONSERVED and rep2.max_error < CONSERVED
-        errs.append(cell_errors(cells, mesh, exact))
-    for key, o in orders(ns, errs).items():
-        assert min(o) >= 1.9, (key, o, errs)
+    assert_second_order(ns, mtp_series(kind, dim, ns, periodic, round_trip=True))
 
 
 @pytest.mark.xfail(strict=True, reason="conservative ptm on triangles: the kernel shares' "
@@ -396,8 +403,7 @@ def test_round_trip_on_triangles_converges_at_second_order():
         cells, rep = particles_to_cells(parts, mesh, EOS)
         assert rep.max_error < CONSERVED
         errs.append(cell_errors(cells, mesh, exact))
-    for key, o in orders(ns, errs).items():
-        assert min(o) >= 1.9, (key, o, errs)
+    assert_second_order(ns, errs)
 
 
 # ---- conservation --------------------------------------------------------------------------
