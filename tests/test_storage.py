@@ -100,6 +100,20 @@ def test_vectors_per_dimension_and_tensors():
     assert s.dim == 2
 
 
+def test_columns_are_the_components_in_order_also_for_no_rows():
+    a = np.zeros(3, make_dtype([vector("coords", 3), integer("id"), ("m", (np.float32, (2, 2)))]))
+    a["coords"]["x"], a["coords"]["y"], a["coords"]["z"] = [1, 2, 3], [4, 5, 6], [7, 8, 9]
+    a["m"] = np.arange(12).reshape(3, 2, 2)
+    c = columns(a, "coords")
+    assert c.dtype == np.float64 and c.tolist() == [[1, 4, 7], [2, 5, 8], [3, 6, 9]]
+    assert columns(a, "coords", dim=2).tolist() == [[1, 4], [2, 5], [3, 6]]
+    assert columns(a, "m").tolist() == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 11]]
+    assert columns(a, "id").shape == (3, 1)
+    assert columns(a[:0], "coords").shape == (0, 3)
+    c[0, 0] = -1.0
+    assert a["coords"]["x"][0] == 1.0  # a copy
+
+
 def test_element_kinds_follow_the_design_table():
     names = {k: [f[0] for f in element_fields(k)] for k in ElementKind}
     for k in ElementKind:

@@ -78,7 +78,7 @@ import numpy as np
 
 from pyphia_lite import tasks as _tasks
 from pyphia_lite.data import Storage
-from pyphia_lite.data.types import AXES, integer, make_dtype
+from pyphia_lite.data.types import AXES, columns, integer, make_dtype
 from pyphia_lite.errors import InputError
 from pyphia_lite.mesh.cells import CellMesh
 from pyphia_lite.mesh.gradients import cell_gradients
@@ -188,17 +188,12 @@ def _scalar(records, name):
     return np.asarray(v["value"] if v.dtype.names else v, dtype=float)
 
 
-def _vector(records, name):
-    v = records[name]
-    return np.stack([np.asarray(v[a], dtype=float) for a in v.dtype.names], axis=1)
-
-
 # ---- totals ----------------------------------------------------------------------------
 def particle_totals(particles, names=None):
     """Mass (per material with ``names``), momentum, total, kinetic and internal energy."""
     p = _records(particles)
     k = np.asarray(p["material"]) if names is not None and len(names) > 1 else None
-    return _totals(_scalar(p, "mass"), _vector(p, "velocity"), _scalar(p, "energy"), k, names)
+    return _totals(_scalar(p, "mass"), columns(p, "velocity"), _scalar(p, "energy"), k, names)
 
 
 def _totals(m, v, e, k, names):
@@ -406,7 +401,7 @@ def conservative_shares(particles, mesh, *, kernel="cubic", cell_eta=CELL_ETA,
     if len(lost):
         i = int(lost[0])
         ident = f" (id {int(p['id'][i])})" if "id" in p.dtype.names else ""
-        raise InputError(f"particle {i}{ident} at {_vector(p, 'coords')[i].tolist()} has no "
+        raise InputError(f"particle {i}{ident} at {columns(p, 'coords')[i].tolist()} has no "
                          "cell in reach: its mass, momentum and energy cannot be shared; the "
                          "mesh must cover every particle")
     a = 1.0 / reach
@@ -552,7 +547,7 @@ def particles_to_cells(particles, mesh, materials, *, variant="conservative", ke
     if len(p.dtype["coords"].names) != dim:
         raise InputError(f"the particles are {len(p.dtype['coords'].names)}D, the mesh {dim}D")
     ids = p["id"] if "id" in p.dtype.names else None
-    x = _vector(p, "coords")
+    x = columns(p, "coords")
     _check_located(mesh, x, ids, backend)
     kmat = np.asarray(p["material"]) if nmat > 1 else np.zeros(len(p), dtype=np.int64)
     bad = np.flatnonzero((kmat < 0) | (kmat >= nmat))
@@ -560,7 +555,7 @@ def particles_to_cells(particles, mesh, materials, *, variant="conservative", ke
         raise InputError(f"particle {int(bad[0])} has material {int(kmat[bad[0]])}; materials "
                          f"are 0..{nmat - 1} ({', '.join(names)})")
     m, rho_p = _scalar(p, "mass"), _scalar(p, "density")
-    v, e = _vector(p, "velocity"), _scalar(p, "energy")
+    v, e = columns(p, "velocity"), _scalar(p, "energy")
     Vp = m / rho_p
     Vc = mesh.volumes
     info = {}
@@ -717,7 +712,7 @@ def _cell_state(cells, names, eoses, mesh):
         mom = np.stack([cons[f"rho_u{ax}"] for ax in AXES[:dim]], axis=1)
         E = np.asarray(cons["E"], float)
     else:
-        u = _vector(a, "velocity")
+        u = columns(a, "velocity")
         mom = rho[:, None] * u
         p = _scalar(a, "pressure")
         rho_e = sum(alpha[:, k] * arho[:, k] / np.maximum(alpha[:, k], 1e-300)
@@ -1185,7 +1180,7 @@ def _mesh_for(sph, per_cell):
     edge = ``per_cell`` mean particle spacings, fitted to the walls/periodic box."""
     d = sph.particles.data
     dim = sph.dim
-    x = _vector(d, "coords")
+    x = columns(d, "coords")
     spacing = float(np.mean(_scalar(d, "mass") / _scalar(d, "density")) ** (1.0 / dim))
     lower, upper = x.min(axis=0) - 0.5 * spacing, x.max(axis=0) + 0.5 * spacing
     kinds = ["transmissive"] * dim

@@ -53,16 +53,8 @@ copies of the partners), ``element_masses``, the public records and ``add_extern
 import numpy as np
 
 from pyphia_lite.coupling.coupled import Coupler
+from pyphia_lite.data.types import columns
 from pyphia_lite.errors import InputError
-
-
-def _columns(array, field):
-    """The components of ``field`` as an ``(n, k)`` float array (also for n = 0)."""
-    c = array[field]
-    names = array.dtype[field].names
-    if names:
-        return np.stack([np.asarray(c[a], float) for a in names], axis=1)
-    return np.asarray(c, float).reshape(len(array), int(np.prod(c.shape[1:], dtype=int)))
 
 
 class Drag(Coupler):
@@ -108,7 +100,7 @@ class Drag(Coupler):
         for field in ("coords", "velocity", "density"):
             if field not in arr.dtype.names:
                 raise InputError(f"Drag: set {set_name!r} has no field {field!r}")
-        x, v = _columns(arr, "coords"), _columns(arr, "velocity")
+        x, v = columns(arr, "coords"), columns(arr, "velocity")
         vol = member.element_masses(set_name)[: len(arr)] / arr["density"]["value"]
         real = np.ones(len(arr), dtype=bool)
         if self.box is not None:  # boundary ghosts: periodic images only
@@ -213,7 +205,7 @@ class Drag(Coupler):
         for member, name, ids, w0, F in ((md, self.dispersed, ids_d, v0, Fd),
                                          (mc, self.carrier, ids_c, u0, Fc)):
             own = member.sets[name].data
-            w1 = _columns(own, "velocity")
+            w1 = columns(own, "velocity")
             if not np.array_equal(own["id"], ids):  # the method reordered its rows
                 w1 = w1[np.argsort(own["id"], kind="stable")][np.argsort(np.argsort(ids))]
             work += dt * float((F * 0.5 * (w0 + w1)).sum())

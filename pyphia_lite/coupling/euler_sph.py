@@ -82,7 +82,7 @@ interface cannot close a material boundary); a ptm or mtp state that is not admi
 import numpy as np
 
 from pyphia_lite.coupling.coupled import Coupler
-from pyphia_lite.data.types import AXES
+from pyphia_lite.data.types import AXES, columns
 from pyphia_lite.errors import InputError
 from pyphia_lite.methods.kernels_sph import SUPPORT
 
@@ -122,11 +122,6 @@ def _first_inadmissible(rho, q, c):
     and > 0; -1 when every row is admissible."""
     bad = ~(np.isfinite(rho) & (rho > 0) & np.isfinite(q) & np.isfinite(c) & (c > 0))
     return int(np.flatnonzero(bad)[0]) if bad.any() else -1
-
-
-def _columns(arr, field):
-    names = arr.dtype[field].names
-    return np.stack([np.asarray(arr[field][a], float) for a in names], axis=1)
 
 
 class EulerSPH(Coupler):
@@ -468,7 +463,7 @@ class EulerSPH(Coupler):
                       + [float((V * cons["E"]).sum())])
         p = sph.sets[self.particles].data
         m = p["mass"]["value"]
-        v = _columns(p, "velocity")
+        v = columns(p, "velocity")
         mp = np.array([float(m.sum())] + [float((m * v[:, k]).sum()) for k in
                                           range(self.dim)]
                       + [float((m * (p["energy"]["value"] + 0.5 * (v ** 2).sum(axis=1))).sum())])
@@ -586,7 +581,7 @@ class EulerSPH(Coupler):
             gone = storage.remove(out)
             self._book_content("to_mesh", gone)
             x, row, ids, v = self._gather([gone["coords"]["x"], self._row_of(gone),
-                                           gone["id"], _columns(gone, "velocity")])
+                                           gone["id"], columns(gone, "velocity")])
             order = np.argsort(ids, kind="stable")
             g["x"] = np.concatenate([g["x"], x[order]])
             g["row"] = np.concatenate([g["row"], row[order].astype(np.int64)])
@@ -626,7 +621,7 @@ class EulerSPH(Coupler):
 
     def _book_content(self, what, recs):
         m = recs["mass"]["value"]
-        v = _columns(recs, "velocity")
+        v = columns(recs, "velocity")
         self.book(f"mass_{what}", float(m.sum()))
         for k, a in enumerate(AXES[:self.dim]):
             self.book(f"momentum_{a}_{what}", float((m * v[:, k]).sum()))

@@ -67,6 +67,7 @@ particles found inside.
 import numpy as np
 
 from pyphia_lite.coupling.coupled import Coupler
+from pyphia_lite.data.types import columns
 from pyphia_lite.errors import InputError
 
 #: the records of the pair loop: one dtype for SPH and virtual particles
@@ -76,12 +77,6 @@ PAIR_DTYPE = np.dtype([("x", "f8", 3), ("v", "f8", 3), ("m", "f8"), ("rho", "f8"
 #: the order of the deviatoric stress components in ``PAIR_DTYPE["s"]``
 STRESS_ORDER = ("xx", "yy", "zz", "xy", "xz", "yz")
 _INDEX = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
-
-
-def _columns(array, field, dim=None):
-    c = array[field]
-    names = array.dtype[field].names
-    return np.stack([np.asarray(c[a], float) for a in names[:dim]], axis=1)
 
 
 def pair_records(n):
@@ -304,7 +299,7 @@ class LagrangeSPH(Coupler):
         vert = el["vertices"][rows]
         conn = order[np.searchsorted(ids[order], vert)]
         face_rows = order[np.searchsorted(ids[order], face)]
-        X, V = _columns(nodes, "coords"), _columns(nodes, "velocity")
+        X, V = columns(nodes, "coords"), columns(nodes, "velocity")
         self._face_rows, self._conn = face_rows, conn
         rec = pair_records(len(rows))
         rec["x"][:, :dim] = X[conn].mean(axis=1)
@@ -328,8 +323,8 @@ class LagrangeSPH(Coupler):
         d = storage.with_aliens[:held]
         dim = storage.dim
         rec = pair_records(len(d))
-        rec["x"][:, :dim] = _columns(d, "coords")
-        rec["v"][:, :dim] = _columns(d, "velocity")
+        rec["x"][:, :dim] = columns(d, "coords")
+        rec["v"][:, :dim] = columns(d, "velocity")
         rec["m"] = d["mass"]["value"]
         rec["rho"] = d["density"]["value"]
         rec["h"] = d["smoothing_length"]["value"]
@@ -494,7 +489,7 @@ class LagrangeSPH(Coupler):
         near = near[near < len(d)]
         if not len(near) or not len(mesh.sets["elements"].data):
             return  # (a rank may own no element)
-        x = _columns(d[near], "coords")
+        x = columns(d[near], "coords")
         found = np.isfinite(mesh.sample(x, "density", outside="nan")["density"])
         n = int(found.sum())
         self.book("particles_inside", n)

@@ -172,6 +172,31 @@ def components(array, name):
     return [(name, array[name])]
 
 
+def columns(array, name, dim=None):
+    """The components of the field ``name`` as an ``(n, k)`` float64 array (a copy).
+
+    Parameters
+    ----------
+    array : numpy.ndarray
+        Structured records (a Storage's ``data``, a snapshot's set).
+    name : str
+        A compound field (``coords``: its ``x, y, z`` in order) or a plain field of any
+        shape per record (flattened to ``k`` columns).
+    dim : int, optional
+        Only the first ``dim`` components of a compound field.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(n, k)`` also for ``n = 0``, where ``np.stack`` of no rows would fail.
+    """
+    c = array[name]
+    names = array.dtype[name].names
+    if names:
+        return np.stack([np.asarray(c[a], dtype=float) for a in names[:dim]], axis=1)
+    return np.asarray(c, dtype=float).reshape(len(array), int(np.prod(c.shape[1:], dtype=int)))
+
+
 def make_dtype(fields):
     """One structured dtype from a list of ``(name, dtype)`` pairs, duplicates merged.
 
@@ -191,7 +216,7 @@ def make_dtype(fields):
 __all__ = [
     "AXES", "SCALAR_DTYPE", "ElementKind", "vector_dtype", "sym_tensor_components",
     "vector", "scalar", "sym_tensor", "integer", "vertices", "field", "element_fields",
-    "components", "make_dtype",
+    "components", "columns", "make_dtype",
     "coords", "velocity", "force", "acceleration", "horizon", "size", "density", "energy",
     "energy_rate", "sound_speed", "pressure", "mass", "volume", "strain_rate", "stress",
     "id", "kind", "material", "rank",
