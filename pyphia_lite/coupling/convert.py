@@ -188,12 +188,16 @@ def _scalar(records, name):
     return np.asarray(v["value"] if v.dtype.names else v, dtype=float)
 
 
+#: the components of a field as an (n, k) float array
+_vector = columns
+
+
 # ---- totals ----------------------------------------------------------------------------
 def particle_totals(particles, names=None):
     """Mass (per material with ``names``), momentum, total, kinetic and internal energy."""
     p = _records(particles)
     k = np.asarray(p["material"]) if names is not None and len(names) > 1 else None
-    return _totals(_scalar(p, "mass"), columns(p, "velocity"), _scalar(p, "energy"), k, names)
+    return _totals(_scalar(p, "mass"), _vector(p, "velocity"), _scalar(p, "energy"), k, names)
 
 
 def _totals(m, v, e, k, names):
@@ -401,7 +405,7 @@ def conservative_shares(particles, mesh, *, kernel="cubic", cell_eta=CELL_ETA,
     if len(lost):
         i = int(lost[0])
         ident = f" (id {int(p['id'][i])})" if "id" in p.dtype.names else ""
-        raise InputError(f"particle {i}{ident} at {columns(p, 'coords')[i].tolist()} has no "
+        raise InputError(f"particle {i}{ident} at {_vector(p, 'coords')[i].tolist()} has no "
                          "cell in reach: its mass, momentum and energy cannot be shared; the "
                          "mesh must cover every particle")
     a = 1.0 / reach
@@ -547,7 +551,7 @@ def particles_to_cells(particles, mesh, materials, *, variant="conservative", ke
     if len(p.dtype["coords"].names) != dim:
         raise InputError(f"the particles are {len(p.dtype['coords'].names)}D, the mesh {dim}D")
     ids = p["id"] if "id" in p.dtype.names else None
-    x = columns(p, "coords")
+    x = _vector(p, "coords")
     _check_located(mesh, x, ids, backend)
     kmat = np.asarray(p["material"]) if nmat > 1 else np.zeros(len(p), dtype=np.int64)
     bad = np.flatnonzero((kmat < 0) | (kmat >= nmat))
@@ -555,7 +559,7 @@ def particles_to_cells(particles, mesh, materials, *, variant="conservative", ke
         raise InputError(f"particle {int(bad[0])} has material {int(kmat[bad[0]])}; materials "
                          f"are 0..{nmat - 1} ({', '.join(names)})")
     m, rho_p = _scalar(p, "mass"), _scalar(p, "density")
-    v, e = columns(p, "velocity"), _scalar(p, "energy")
+    v, e = _vector(p, "velocity"), _scalar(p, "energy")
     Vp = m / rho_p
     Vc = mesh.volumes
     info = {}
@@ -712,7 +716,7 @@ def _cell_state(cells, names, eoses, mesh):
         mom = np.stack([cons[f"rho_u{ax}"] for ax in AXES[:dim]], axis=1)
         E = np.asarray(cons["E"], float)
     else:
-        u = columns(a, "velocity")
+        u = _vector(a, "velocity")
         mom = rho[:, None] * u
         p = _scalar(a, "pressure")
         rho_e = sum(alpha[:, k] * arho[:, k] / np.maximum(alpha[:, k], 1e-300)
@@ -1180,7 +1184,7 @@ def _mesh_for(sph, per_cell):
     edge = ``per_cell`` mean particle spacings, fitted to the walls/periodic box."""
     d = sph.particles.data
     dim = sph.dim
-    x = columns(d, "coords")
+    x = _vector(d, "coords")
     spacing = float(np.mean(_scalar(d, "mass") / _scalar(d, "density")) ** (1.0 / dim))
     lower, upper = x.min(axis=0) - 0.5 * spacing, x.max(axis=0) + 0.5 * spacing
     kinds = ["transmissive"] * dim
