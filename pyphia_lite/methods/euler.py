@@ -574,12 +574,7 @@ class Euler(Simulation):
         the direction of each face seen from the cell (reproducible sums)."""
         arr = self.cells.with_aliens
         n_own, n_all = self.cells.n_own, len(arr)
-        if self.face_source == "restored":
-            from pyphia_lite.mesh.topology import face_list
-
-            faces = face_list(arr, n_own=None)  # all faces: ghosts need their slopes too
-        else:
-            faces = cartesian_faces(arr, self.lower)
+        faces = self._face_list(arr)
         interior = faces["right"] >= 0
         touches_own = (faces["left"] < n_own) | ((faces["right"] < n_own) & interior)
         flux = interior & touches_own
@@ -620,6 +615,15 @@ class Euler(Simulation):
         st.flux = np.zeros((max(n_flux, 1), st.nvar + 1))
         self._faces_key = self._plan_key
         self._bound_buf = None
+
+    def _face_list(self, arr):
+        """The faces of own + alien records ``arr`` (all of them: ghosts need their
+        slopes too), by ``face_source``; an adapted mesh supplies its own."""
+        if self.face_source == "restored":
+            from pyphia_lite.mesh.topology import face_list
+
+            return face_list(arr, n_own=None)
+        return cartesian_faces(arr, self.lower)
 
     def faces(self):
         """The present face list (own + aliens; flux faces first)."""

@@ -14,8 +14,46 @@ from pyphia_lite.eos import IdealGas, StiffenedGas
 from pyphia_lite.errors import InputError
 from pyphia_lite.exact.riemann import solution_or_none
 from pyphia_lite.exact.sedov import lazy_solution
+from pyphia_lite.methods.amr import AdaptiveEuler, adapted_cells
 from pyphia_lite.methods.euler import DEFAULT_SCHEME, Euler, cartesian_cells
 from pyphia_lite.scenes import scene
+from pyphia_lite.scenes._params import parameter_block
+
+parameter_block("amr", """
+levels : int [-]
+    Refinement levels over the base mesh (0: the uniform mesh; up to 5): cells refine
+    and coarsen by Löhner's indicator on density and pressure
+    (:mod:`pyphia_lite.methods.amr`).
+refine : float [-]
+    Indicator above which a cell refines (with ``levels`` > 0).
+coarsen : float [-]
+    Indicator below which 2^dim sibling cells merge.
+adapt_every : int [-]
+    Steps between two adaptations.
+buffer : int [-]
+    Layers of cells refined around a flagged one.
+""")
+
+
+def _euler(shape, lower, upper, names, init, amr, **kwargs):
+    """The scene's Euler run: the uniform mesh (``levels=0``), or the adapted mesh over
+    it as base (:class:`~pyphia_lite.methods.amr.AdaptiveEuler`); ``init(records)``
+    sets the primitive fields from ``coords`` and ``size``."""
+    if int(amr["levels"]) == 0:
+        cells = cartesian_cells(shape, lower, upper, names)
+        init(cells.data)
+        return Euler(cells, lower=lower, upper=upper, **kwargs)
+    cells = adapted_cells(shape, lower, upper, names)
+    init(cells.data)
+    sim = AdaptiveEuler(cells, lower=lower, upper=upper, **amr, **kwargs)
+    return sim.initialise(init)
+
+
+def _amr(levels, refine, coarsen, adapt_every, buffer):
+    levels = _positive_int(levels, "levels", 0)
+    return {"levels": levels, "refine": float(refine), "coarsen": float(coarsen),
+            "adapt_every": _positive_int(adapt_every, "adapt_every"),
+            "buffer": _positive_int(buffer, "buffer", 0)}
 
 
 def _state(values, name):
@@ -44,7 +82,7 @@ def _set_1d_states(data, x, x0, left, right, velocity_axis="x"):
 @scene("riemann", method="fvm")
 def riemann_fvm(n=400, left=(1.0, 0.0, 1.0), right=(0.125, 0.0, 0.1), x0=0.5, gamma=1.4,
                 t_end=0.2, scheme=DEFAULT_SCHEME, cfl=0.8, boundary="transmissive",
-                backend="c"):
+                backend="c", levels=0, refine=0.8, coarsen=0.2, adapt_every=4, buffer=2):
     """1D Riemann problem on [0, 1] with Godunov finite volumes (default: Sod).
 
     The picture is the density profile against the exact Riemann solution.
@@ -58,20 +96,26 @@ def riemann_fvm(n=400, left=(1.0, 0.0, 1.0), right=(0.125, 0.0, 0.1), x0=0.5, ga
     boundary : str [-]
         Both ends: ``transmissive``, ``reflecting`` or ``periodic``.
     %(backend)s
+    %(amr)s
     """
     n = _positive_int(n, "n", 2)
     left, right = _state(left, "left"), _state(right, "right")
-    cells = cartesian_cells((n,), 0.0, 1.0)
-    _set_1d_states(cells.data, cells.data["coords"]["x"], x0, left, right)
-    sim = Euler(cells, materials=IdealGas(gamma), lower=0.0, upper=1.0, boundary=boundary,
-                scheme=scheme, cfl=cfl, t_end=t_end, backend=backend, scene="riemann")
+
+    def init(d):
+        _set_1d_states(d, d["coords"]["x"], x0, left, right)
+
+    sim = _euler((n,), 0.0, 1.0, ("gas",), init,
+                 _amr(levels, refine, coarsen, adapt_every, buffer),
+                 materials=IdealGas(gamma), boundary=boundary,
+                 scheme=scheme, cfl=cfl, t_end=t_end, backend=backend, scene="riemann")
     sim.exact_solution = solution_or_none(left, right, gamma, x0)  # drawn by sim.plot()
     return sim
 
 
 @scene("sedov", method="fvm")
 def sedov_fvm(n=64, dim=2, gamma=5.0 / 3.0, energy=1.0, rho=1.0, t_end=0.1, cfl=0.5,
-              p_ambient=1e-5, scheme=DEFAULT_SCHEME, backend="c"):
+              p_ambient=1e-5, scheme=DEFAULT_SCHEME, backend="c", levels=0, refine=0.8,
+              coarsen=0.2, adapt_every=4, buffer=2):
     """Sedov-Taylor blast on [-0.5, 0.5]^dim: energy in the 2^dim central cells, n per axis.
 
     The picture is the density map beside the radial profile against the self-similar
@@ -80,10 +124,12 @@ def sedov_fvm(n=64, dim=2, gamma=5.0 / 3.0, energy=1.0, rho=1.0, t_end=0.1, cfl=
     Parameters
     ----------
     n : int [-]
-        Cells per axis (even: the blast sits on a cell corner).
+        Cells per axis (even: the blast sits on a cell corner); the base mesh with
+        ``levels`` > 0, the energy then in the 2^dim central cells of the finest level.
     %(sedov_blast)s
     %(fvm_numerics)s
     %(backend)s
+    %(amr)s
     """
     n = _positive_int(n, "n", 4)
     if n % 2:
@@ -92,20 +138,30 @@ def sedov_fvm(n=64, dim=2, gamma=5.0 / 3.0, energy=1.0, rho=1.0, t_end=0.1, cfl=
         raise InputError(f"parameter dim must be 2 or 3 for the finite-volume sedov, got {dim}")
     if not (energy > 0 and rho > 0 and p_ambient > 0):
         raise InputError("parameters energy, rho and p_ambient must be > 0")
-    cells = cartesian_cells((n,) * dim, -0.5, 0.5)
-    d = cells.data
-    h = 1.0 / n
-    central = np.ones(len(d), dtype=bool)
-    for a in AXES[:dim]:
-        central &= np.abs(d["coords"][a]) < h
-    d["density"]["value"] = rho
-    vol = central.sum() * h**dim
-    d["pressure"]["value"] = np.where(central, (gamma - 1.0) * energy / vol, p_ambient)
+    amr = _amr(levels, refine, coarsen, adapt_every, buffer)
+    h = 1.0 / n / 2 ** amr["levels"]  # the finest cell edge
+    vol = 2**dim * h**dim  # the 2^dim central finest cells
+
+    def init(d):
+        size = d["size"]["value"]
+        central = np.ones(len(d), dtype=bool)
+        share = np.ones(len(d))  # of a coarser cell's volume inside the central cells
+        for a in AXES[:dim]:
+            x = d["coords"][a]
+            central &= np.abs(x) < h
+            share *= np.clip(np.minimum(x + 0.5 * size, h) - np.maximum(x - 0.5 * size, -h),
+                             0.0, None) / size
+        coarse = size > h * (1.0 + 1e-9)
+        central = np.where(coarse, share > 1e-9, central)
+        d["density"]["value"] = rho
+        p = (gamma - 1.0) * energy / vol
+        d["pressure"]["value"] = np.where(central, np.where(coarse, p * share, p), p_ambient)
+
     # transmissive sides (the SPH scene's box is periodic): the blast stays inside the box
     # until t_end, and outflow ghosts need no cells of the far side (simple under MPI)
-    sim = Euler(cells, materials=IdealGas(gamma), lower=-0.5, upper=0.5,
-                boundary="transmissive", scheme=scheme, cfl=cfl, t_end=t_end,
-                backend=backend, scene="sedov")
+    sim = _euler((n,) * dim, -0.5, 0.5, ("gas",), init, amr, materials=IdealGas(gamma),
+                 boundary="transmissive", scheme=scheme, cfl=cfl, t_end=t_end,
+                 backend=backend, scene="sedov")
     sim.exact_radial = lazy_solution(gamma, dim, energy, rho)  # drawn by sim.picture()
     return sim
 
@@ -118,7 +174,7 @@ QUADRANTS_CONFIG3 = ((1.5, 0.0, 0.0, 1.5), (0.5323, 1.206, 0.0, 0.3),
 
 @scene("quadrants", method="fvm")
 def quadrants(n=200, gamma=1.4, t_end=0.3, x0=0.5, y0=0.5, scheme=DEFAULT_SCHEME, cfl=0.6,
-              backend="c"):
+              backend="c", levels=0, refine=0.8, coarsen=0.2, adapt_every=4, buffer=2):
     """2D four-quadrant Riemann problem, Lax & Liu (1998) configuration 3, on [0, 1]^2.
 
     Parameters
@@ -133,20 +189,23 @@ def quadrants(n=200, gamma=1.4, t_end=0.3, x0=0.5, y0=0.5, scheme=DEFAULT_SCHEME
         Where the four quadrants meet.
     %(fvm_numerics)s
     %(backend)s
+    %(amr)s
     """
     n = _positive_int(n, "n", 4)
-    cells = cartesian_cells((n, n), 0.0, 1.0)
-    d = cells.data
-    x, y = d["coords"]["x"], d["coords"]["y"]
-    quad = np.where(y >= y0, np.where(x >= x0, 0, 1), np.where(x < x0, 2, 3))
-    table = np.array(QUADRANTS_CONFIG3)
-    d["density"]["value"] = table[quad, 0]
-    d["velocity"]["x"] = table[quad, 1]
-    d["velocity"]["y"] = table[quad, 2]
-    d["pressure"]["value"] = table[quad, 3]
-    return Euler(cells, materials=IdealGas(gamma), lower=0.0, upper=1.0,
-                 boundary="transmissive", scheme=scheme, cfl=cfl, t_end=t_end,
-                 backend=backend, scene="quadrants")
+
+    def init(d):
+        x, y = d["coords"]["x"], d["coords"]["y"]
+        quad = np.where(y >= y0, np.where(x >= x0, 0, 1), np.where(x < x0, 2, 3))
+        table = np.array(QUADRANTS_CONFIG3)
+        d["density"]["value"] = table[quad, 0]
+        d["velocity"]["x"] = table[quad, 1]
+        d["velocity"]["y"] = table[quad, 2]
+        d["pressure"]["value"] = table[quad, 3]
+
+    return _euler((n, n), 0.0, 1.0, ("gas",), init,
+                  _amr(levels, refine, coarsen, adapt_every, buffer),
+                  materials=IdealGas(gamma), boundary="transmissive", scheme=scheme, cfl=cfl,
+                  t_end=t_end, backend=backend, scene="quadrants")
 
 
 #: the three materials of ``interface``: (name, EOS, density) at p = 1e5 Pa
@@ -286,7 +345,8 @@ def shock_state(mach, rho=1.0, p=1.0, gamma=1.4):
 
 @scene("shock_bubble", method="fvm")
 def shock_bubble(ny=50, mach=1.22, bubble="helium", radius=0.25, t_end=0.6,
-                 scheme=DEFAULT_SCHEME, cfl=0.6, backend="c"):
+                 scheme=DEFAULT_SCHEME, cfl=0.6, backend="c", levels=0, refine=0.8,
+                 coarsen=0.2, adapt_every=4, buffer=2):
     """A Mach 1.22 shock in air hits a helium (or R22) bubble (Haas & Sturtevant 1987;
     Quirk & Karni 1996), half domain [0, 2] x [0, 0.5] with a symmetry wall at y = 0.
 
@@ -306,6 +366,7 @@ def shock_bubble(ny=50, mach=1.22, bubble="helium", radius=0.25, t_end=0.6,
         End time of the run.
     %(fvm_numerics)s
     %(backend)s
+    %(amr)s
     """
     ny = _positive_int(ny, "ny", 4)
     gases = {"helium": (1.648, 0.1819), "r22": (1.249, 3.1538)}  # Quirk & Karni 1996
@@ -313,24 +374,26 @@ def shock_bubble(ny=50, mach=1.22, bubble="helium", radius=0.25, t_end=0.6,
         raise InputError(f"parameter bubble must be one of {', '.join(gases)}, got {bubble!r}")
     g_b, rho_b = gases[bubble]
     names = ["air", bubble]
-    cells = cartesian_cells((4 * ny, ny), (0.0, 0.0), (2.0, 0.5), names)
-    d = cells.data
-    x, y = d["coords"]["x"], d["coords"]["y"]
-    inside = (x - 0.8) ** 2 + y**2 < radius**2
-    shocked = x < 0.4
     rho2, u2, p2 = shock_state(mach)
-    d["fraction"]["air"] = (~inside).astype(float)
-    d["fraction"][bubble] = inside.astype(float)
-    d["partial_density"]["air"] = np.where(inside, 0.0, np.where(shocked, rho2, 1.0))
-    d["partial_density"][bubble] = np.where(inside, rho_b, 0.0)
-    d["velocity"]["x"] = np.where(shocked, u2, 0.0)
-    d["pressure"]["value"] = np.where(shocked, p2, 1.0)
+
+    def init(d):
+        x, y = d["coords"]["x"], d["coords"]["y"]
+        inside = (x - 0.8) ** 2 + y**2 < radius**2
+        shocked = x < 0.4
+        d["fraction"]["air"] = (~inside).astype(float)
+        d["fraction"][bubble] = inside.astype(float)
+        d["partial_density"]["air"] = np.where(inside, 0.0, np.where(shocked, rho2, 1.0))
+        d["partial_density"][bubble] = np.where(inside, rho_b, 0.0)
+        d["velocity"]["x"] = np.where(shocked, u2, 0.0)
+        d["pressure"]["value"] = np.where(shocked, p2, 1.0)
+
     inflow = {"x-": {"velocity": (u2, 0.0), "pressure": p2,
                      "fraction": {"air": 1.0, bubble: 0.0},
                      "partial_density": {"air": rho2, bubble: 0.0}}}
-    return Euler(cells, materials=[("air", IdealGas(1.4)), (bubble, IdealGas(g_b))],
-                 lower=(0.0, 0.0), upper=(2.0, 0.5),
-                 boundary={"x-": "inflow", "x+": "transmissive", "y-": "reflecting",
-                           "y+": "reflecting"},
-                 inflow=inflow, scheme=scheme, cfl=cfl, t_end=t_end, backend=backend,
-                 scene="shock_bubble")
+    return _euler((4 * ny, ny), (0.0, 0.0), (2.0, 0.5), names, init,
+                  _amr(levels, refine, coarsen, adapt_every, buffer),
+                  materials=[("air", IdealGas(1.4)), (bubble, IdealGas(g_b))],
+                  boundary={"x-": "inflow", "x+": "transmissive", "y-": "reflecting",
+                            "y+": "reflecting"},
+                  inflow=inflow, scheme=scheme, cfl=cfl, t_end=t_end, backend=backend,
+                  scene="shock_bubble")

@@ -1,0 +1,521 @@
+r"""Adapted Euler meshes: quadtree (2D) / octree (3D) / binary-tree (1D) refinement.
+
+Contract
+--------
+* :class:`AdaptiveEuler` is an :class:`~pyphia_lite.methods.euler.Euler` whose cells are
+  the leaves of a 2:1 balanced tree over a base mesh of edge ``h0``: every record
+  carries ``level`` (int64; 0 = a base cell, at most ``levels``) and has the edge
+  ``size = h0 / 2**level``; :func:`adapted_cells` makes the base Storage.  Face
+  neighbours differ by at most one level (:func:`balance_violations`).
+* Faces come from the lattice keys of the tree (:func:`tree_faces`: one record per
+  fine face on a 2:1 face, the same records as the topology restoration
+  :func:`pyphia_lite.mesh.topology.face_list`, held equal by a test); the MUSCL
+  slopes of the Euler kernels are the mean one-sided differences over the face
+  neighbours, valid on these meshes.  One global time step.
+* Every ``adapt_every`` steps, before the step's dt is chosen (:meth:`stable_dt`),
+  :meth:`AdaptiveEuler.adapt` flags cells by Löhner's indicator
+  (:func:`lohner_indicator`) on density and pressure: above ``refine`` a cell is
+  refined (with ``buffer`` layers of face neighbours around it, so a shock does not
+  outrun the fine zone), and 2^dim sibling leaves all below ``coarsen`` and outside
+  the buffer merge; the 2:1 balance is enforced (refinement spreads, coarsening that
+  would break it is skipped).  Up to ``levels`` refinement passes run per adaptation,
+  so a feature reaches the finest level at once.
+* Prolongation is conservative: children get :math:`U_c = U_p + \sum_d g_d\,\delta_d`
+  with :math:`\delta_d = \pm h/4` and :math:`g_d` the minmod-limited slopes of the
+  conserved variables, so no new extrema; a parent whose children would not be
+  admissible (rho <= 0, c^2 <= 0) gives them its own state (positivity kept).
+  Restriction is the volume average.  Mass, momentum and energy are unchanged to
+  round-off; volume fractions are carried like the other variables (and renormalised
+  to sum to one in children).
+* ``levels=0`` runs the adaptation machinery on a uniform mesh: the same results as
+  :class:`Euler` (a test holds them equal).  Serial only (an MPI decomposition is an
+  InputError): refinement decisions across ranks are not implemented.
+
+References: Löhner (1987), CMAME 61, 323 (the indicator, with the noise filter
+``eps``); Berger & Colella (1989), JCP 82, 64 (conservative refinement).
+"""
+
+import numpy as np
+
+from pyphia_lite.data import Storage
+from pyphia_lite.data.types import AXES, integer, make_dtype
+from pyphia_lite.errors import InputError
+from pyphia_lite.methods import fvm_numpy
+from pyphia_lite.methods.euler import GHOST_LAYERS, Euler, cartesian_cells, cell_fields, face_dtype
+
+#: the most levels above the base mesh
+MAX_LEVELS = 5
+#: Löhner's noise filter
+LOHNER_EPS = 0.01
+#: the --set keys of an adapted run and their defaults
+AMR_DEFAULTS = {"levels": 0, "refine": 0.8, "coarsen": 0.2, "adapt_every": 4, "buffer": 2}
+_MARGIN = 8  # lattice slots kept beside the box for the ghost cells' keys
+
+
+def adapted_cells(shape, lower, upper, material_names=("gas",)):
+    """The base mesh as :func:`~pyphia_lite.methods.euler.cartesian_cells` with the
+    ``level`` field (all 0)."""
+    base = cartesian_cells(shape, lower, upper, material_names)
+    dim = base.dim
+    out = Storage(make_dtype(cell_fields(dim, list(material_names)) + [integer("level")]),
+                  len(base))
+    for name in base.fields:
+        out.data[name] = base.data[name]
+    return out
+
+
+class Lattice:
+    """Integer positions of tree cells: ``level = log2(h0 / size)``, ``index`` the cell's
+    position on the lattice of its level (negative or beyond the box for ghosts), and
+    one int64 key per (level, index)."""
+
+    def __init__(self, lower, h0, shape0, levels):
+        self.lower = np.asarray(lower, float)
+        self.h0 = float(h0)
+        self.shape0 = np.asarray(shape0, np.int64)
+        self.levels = int(levels)
+        self.dim = len(self.shape0)
+
+    def locate(self, coords, size):
+        """(level, index) of cells with centres ``coords`` (n, dim) and edges ``size``."""
+        lev = np.rint(np.log2(self.h0 / size)).astype(np.int64)
+        h = self.h0 / 2.0 ** lev
+        idx = np.rint((coords - self.lower) / h[:, None] - 0.5).astype(np.int64)
+        return lev, idx
+
+    def centres(self, lev, idx):
+        h = self.h0 / 2.0 ** lev
+        return self.lower + (idx + 0.5) * h[:, None], h
+
+    def key(self, lev, idx):
+        """One key per (level, index); -1 where the level is outside 0..levels or the
+        index beyond the margin of the box."""
+        lev = np.asarray(lev, np.int64)
+        ext = (self.shape0[None, :] << np.maximum(lev, 0)[:, None]) + 2 * _MARGIN
+        k = idx + _MARGIN
+        ok = (lev >= 0) & (lev <= self.levels) & ((k >= 0) & (k < ext)).all(axis=1)
+        lin = np.zeros(len(lev), np.int64)
+        for d in range(self.dim - 1, -1, -1):
+            lin = lin * ext[:, d] + np.where(ok, k[:, d], 0)
+        return np.where(ok, lin * (self.levels + 1) + lev, -1)
+
+    def inside(self, lev, idx):
+        """Whether the lattice position lies in the box."""
+        ext = self.shape0[None, :] << lev[:, None]
+        return ((idx >= 0) & (idx < ext)).all(axis=1)
+
+
+class _Finder:
+    """Look-up of cells by (level, index)."""
+
+    def __init__(self, lattice, lev, idx):
+        self.lat = lattice
+        keys = lattice.key(lev, idx)
+        self.order = np.argsort(keys, kind="stable")
+        self.skeys = keys[self.order]
+        if len(keys) > 1 and (np.diff(self.skeys) == 0).any():
+            dup = self.order[np.flatnonzero(np.diff(self.skeys) == 0)[0]]
+            raise InputError(f"two cells share the tree position of cell {int(dup)} (level "
+                             f"{int(lev[dup])}, index {idx[dup].tolist()})")
+
+    def __call__(self, lev, idx):
+        k = self.lat.key(lev, idx)
+        if not len(self.skeys):
+            return np.full(len(k), -1)
+        pos = np.minimum(np.searchsorted(self.skeys, k), len(self.skeys) - 1)
+        return np.where((self.skeys[pos] == k) & (k >= 0), self.order[pos], -1)
+
+
+def tree_faces(cells, lattice):
+    """The face list (:func:`~pyphia_lite.methods.euler.face_dtype`) of tree cells
+    (own + aliens) from their lattice keys.
+
+    A cell meets across each side a cell of its own level (one face, recorded from the
+    lower one), a coarser cell (one face with the fine cell's area, ``left`` the fine
+    cell) or 2^(dim-1) finer cells (recorded from their side); with none of these the
+    side is a boundary face (``right = -1``, outward normal).  Sorted by ``left``,
+    then ``right``."""
+    dim = lattice.dim
+    x = np.stack([cells["coords"][a] for a in AXES[:dim]], axis=1)
+    size = cells["size"]["value"]
+    lev, idx = lattice.locate(x, size)
+    find = _Finder(lattice, lev, idx)
+    area = size ** (dim - 1)
+    n = len(cells)
+    rows = []  # (left, right, axis, sign)
+    cell = np.arange(n)
+    for d in range(dim):
+        for side in (-1, 1):
+            nb = idx.copy()
+            nb[:, d] += side
+            j = find(lev, nb)
+            jc = np.where((j < 0) & (lev > 0), find(lev - 1, nb >> 1), -1)
+            child = 2 * nb
+            if side < 0:
+                child[:, d] += 1
+            jf = np.where((j < 0) & (jc < 0), find(lev + 1, child), -1)
+            same = (j >= 0) & (side > 0)
+            rows.append((cell[same], j[same], d, side))
+            rows.append((cell[jc >= 0], jc[jc >= 0], d, side))
+            bnd = (j < 0) & (jc < 0) & (jf < 0)
+            rows.append((cell[bnd], np.full(int(bnd.sum()), -1), d, side))
+    left = np.concatenate([r[0] for r in rows])
+    right = np.concatenate([r[1] for r in rows])
+    axis = np.concatenate([np.full(len(r[0]), r[2]) for r in rows])
+    sign = np.concatenate([np.full(len(r[0]), float(r[3])) for r in rows])
+    order = np.lexsort((axis, sign, right, left))
+    faces = np.zeros(len(left), dtype=face_dtype(dim))
+    faces["left"], faces["right"] = left[order], right[order]
+    for d, a in enumerate(AXES[:dim]):
+        faces["normal"][a] = np.where(axis[order] == d, sign[order], 0.0)
+    faces["area"] = area[left[order]]
+    return faces
+
+
+def balance_violations(cells, lattice):
+    """Pairs of face neighbours (own cells) whose levels differ by more than one: an
+    (m, 2) array, empty on a 2:1 balanced mesh."""
+    dim = lattice.dim
+    x = np.stack([cells["coords"][a] for a in AXES[:dim]], axis=1)
+    lev, idx = lattice.locate(x, cells["size"]["value"])
+    find = _Finder(lattice, lev, idx)
+    bad = []
+    for d in range(dim):
+        for side in (-1, 1):
+            nb = idx.copy()
+            nb[:, d] += side
+            for m in range(lattice.levels - 1):  # a leaf two or more levels coarser
+                shift = lev - m
+                ok = shift >= 2
+                anc = nb >> np.maximum(shift, 0)[:, None]
+                j = np.where(ok, find(np.full(len(lev), m), anc), -1)
+                hit = np.flatnonzero(j >= 0)
+                bad.append(np.stack([hit, j[hit]], axis=1))
+    return np.concatenate(bad) if bad else np.zeros((0, 2), np.int64)
+
+
+def side_sums(faces, n, dim, values, coords):
+    """Per cell, axis and side (0 = minus, 1 = plus): the number of face neighbours,
+    the sum of their ``values`` (n, nv) and of the one-sided differences
+    :math:`(v_j - v_i)/(x_j - x_i)_d`."""
+    inner = faces[faces["right"] >= 0]
+    l, r = inner["left"], inner["right"]
+    nvec = np.stack([inner["normal"][a] for a in AXES[:dim]], axis=1)
+    ax = np.argmax(np.abs(nvec), axis=1)
+    fwd = (nvec[np.arange(len(inner)), ax] > 0).astype(int)
+    nv = values.shape[1]
+    cnt = np.zeros((n, dim, 2))
+    vsum = np.zeros((n, dim, 2, nv))
+    dsum = np.zeros((n, dim, 2, nv))
+    diff = (values[r] - values[l]) / (coords[r, ax] - coords[l, ax])[:, None]
+    for a, b, s in ((l, r, fwd), (r, l, 1 - fwd)):
+        np.add.at(cnt, (a, ax, s), 1.0)
+        np.add.at(vsum, (a, ax, s), values[b])
+        np.add.at(dsum, (a, ax, s), diff)
+    return cnt, vsum, dsum
+
+
+def lohner_indicator(values, cnt, vsum, eps=LOHNER_EPS):
+    r"""Löhner's (1987) normalised second derivative, the largest over axes and variables:
+    :math:`E = |u_+ - 2u + u_-| / (|u_+ - u| + |u - u_-| + \epsilon(|u_+| + 2|u| + |u_-|))`
+    with :math:`u_\pm` the mean of the face neighbours on each side (the cell's own
+    value on a side without any).  Mirror-symmetric to round-off."""
+    u = values[:, None, None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(cnt[..., None] > 0, vsum / cnt[..., None], u)
+    um, up = mean[:, :, 0], mean[:, :, 1]
+    u = values[:, None, :]
+    num = np.abs((up + um) - 2.0 * u)
+    den = (np.abs(up - u) + np.abs(u - um)) + eps * ((np.abs(up) + np.abs(um)) + 2.0 * np.abs(u))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+    return e.max(axis=(1, 2)) if e.size else np.zeros(len(values))
+
+
+def _minmod(a, b):
+    return np.where(a * b > 0, np.sign(a) * np.minimum(np.abs(a), np.abs(b)), 0.0)
+
+
+def _symmetric_sum(terms, axis):
+    """Sum ordered by magnitude: the same round-off for mirrored or permuted inputs."""
+    order = np.argsort(np.abs(terms), axis=axis, kind="stable")
+    return np.take_along_axis(terms, order, axis=axis).sum(axis=axis)
+
+
+class AdaptiveEuler(Euler):
+    """:class:`Euler` on an adapted tree mesh (see the module).
+
+    Parameters
+    ----------
+    cells : Storage
+        Base cells from :func:`adapted_cells`, primitive fields set.
+    levels : int
+        Levels above the base mesh (0 to :data:`MAX_LEVELS`).
+    refine, coarsen : float
+        Löhner-indicator thresholds (0 < coarsen < refine <= 1).
+    adapt_every : int
+        Steps between adaptations.
+    buffer : int
+        Layers of face neighbours refined around a flagged cell.
+    **kwargs
+        As :class:`Euler` (``faces`` is the tree's own face list).
+    """
+
+    def __init__(self, cells, *, levels=0, refine=0.8, coarsen=0.2, adapt_every=4, buffer=2,
+                 **kwargs):
+        if "level" not in cells.fields:
+            raise InputError("AdaptiveEuler cells need the 'level' field (adapted_cells)")
+        levels = int(levels)
+        if not 0 <= levels <= MAX_LEVELS:
+            raise InputError(f"parameter levels must be 0 to {MAX_LEVELS}, got {levels}")
+        if not 0.0 <= coarsen < refine:
+            raise InputError(f"thresholds need 0 <= coarsen < refine, got coarsen={coarsen}, "
+                             f"refine={refine}")
+        if int(adapt_every) < 1 or int(buffer) < 0:
+            raise InputError(f"adapt_every must be >= 1 and buffer >= 0, got {adapt_every}, "
+                             f"{buffer}")
+        self.levels, self.refine_threshold, self.coarsen_threshold = levels, refine, coarsen
+        self.adapt_every, self.buffer = int(adapt_every), int(buffer)
+        d = cells.data
+        dim = cells.dim
+        lower = np.broadcast_to(np.asarray(kwargs["lower"], float), (dim,))
+        upper = np.broadcast_to(np.asarray(kwargs["upper"], float), (dim,))
+        h0 = float(d["size"]["value"].max())
+        shape0 = np.rint((upper - lower) / h0).astype(np.int64)
+        self.lattice = Lattice(lower, h0, shape0, levels)
+        self._adapted_at = -1
+        self.adaptations = 0
+        super().__init__(cells, **kwargs)
+
+    # ---- faces: the tree's lattice ---------------------------------------------------------
+    def _face_list(self, arr):
+        return tree_faces(arr, self.lattice)
+
+    # ---- the adaptation ---------------------------------------------------------------------
+    def stable_dt(self):
+        """Adapt first when due (every ``adapt_every`` steps), then the Euler dt."""
+        if self.levels and self.step_count % self.adapt_every == 0 \
+                and self._adapted_at != self.step_count:
+            if self.decomposition is not None:
+                raise InputError("levels > 0 runs serially only (adaptation across MPI ranks "
+                                 "is not implemented)")
+            self.adapt()
+            self._adapted_at = self.step_count
+        return super().stable_dt()
+
+    def _neighbour_sums(self, values):
+        self.refresh_aliens("cells")
+        if self._faces_key != self._plan_key or self._faces_key is None:
+            self._build_faces()
+        arr = self.cells.with_aliens
+        x = np.stack([arr["coords"][a] for a in AXES[: self.dim]], axis=1)
+        return side_sums(self.st.faces, len(arr), self.dim, values(arr), x)
+
+    def _indicator_values(self, arr):
+        return np.stack([arr["density"]["value"], arr["pressure"]["value"]], axis=1)
+
+    def flags(self):
+        """(refine, coarsen) flags of the own cells from the present state."""
+        n = self.cells.n_own
+        cnt, vsum, _ = self._neighbour_sums(self._indicator_values)
+        arr = self.cells.with_aliens
+        e = lohner_indicator(self._indicator_values(arr), cnt, vsum)[:n]
+        refine = e > self.refine_threshold
+        zone = refine.copy()
+        faces = self.st.faces
+        inner = faces[(faces["right"] >= 0)]
+        own = (inner["left"] < n) & (inner["right"] < n)
+        l, r = inner["left"][own], inner["right"][own]
+        for _ in range(self.buffer):
+            grown = zone.copy()
+            grown[l[zone[r]]] = True
+            grown[r[zone[l]]] = True
+            zone = grown
+        return zone, (e < self.coarsen_threshold) & ~zone
+
+    def adapt(self, passes=None):
+        """Refine and coarsen once (up to ``levels`` refinement passes); returns the
+        number of cells changed."""
+        changed = 0
+        for p in range(self.levels if passes is None else passes):
+            refine, coarsen = self.flags()
+            if p:
+                coarsen[:] = False
+            cnt, _, dsum = self._neighbour_sums(fvm_numpy.cons_matrix)
+            c = self._regrid(refine, coarsen, (cnt, dsum))
+            changed += c
+            if not c:
+                break
+        self.adaptations += 1
+        return changed
+
+    def initialise(self, init):
+        """Refine the base mesh onto the initial state: ``init(records)`` sets the
+        primitive fields of any cells from their ``coords`` and ``size`` (the exact cell
+        values); up to ``levels`` passes of the indicator, each followed by ``init``."""
+        for _ in range(self.levels):
+            refine, _ = self.flags()
+            if not self._regrid(refine, np.zeros_like(refine), None):
+                break
+            init(self.cells.data)
+            self.init_conserved()
+        return self
+
+    def _regrid(self, refine, coarsen, slopes):
+        """Replace the own cells: refine the flagged ones (balanced), merge sibling groups
+        all flagged ``coarsen``; prolongation by limited slopes (``slopes``: the counts
+        and one-sided difference sums of :func:`side_sums`; None: zero slopes)."""
+        lat, D = self.lattice, self.dim
+        own = self.cells.data
+        n = len(own)
+        x = np.stack([own["coords"][a] for a in AXES[:D]], axis=1)
+        lev, idx = lat.locate(x, own["size"]["value"])
+        find = _Finder(lat, lev, idx)
+        refine = refine & (lev < self.levels)
+        while True:  # 2:1: a coarser face neighbour of a refined cell refines too
+            new = np.zeros(n, bool)
+            f = np.flatnonzero(refine)
+            for d in range(D):
+                for side in (-1, 1):
+                    nb = idx[f].copy()
+                    nb[:, d] += side
+                    j = find(lev[f] - 1, nb >> 1)
+                    j = j[j >= 0]
+                    new[j[~refine[j]]] = True
+            if not new.any():
+                break
+            refine |= new
+        # coarsening: complete sibling groups, none refined, the merge keeping 2:1
+        cand = np.flatnonzero(coarsen & ~refine & (lev >= 1))
+        pkey = lat.key(lev[cand] - 1, idx[cand] >> 1)
+        uk, inv, cnt = np.unique(pkey, return_inverse=True, return_counts=True)
+        full = cnt[inv] == 2 ** D
+        cand, inv = cand[full], inv[full]
+        if len(cand):
+            plev, pidx = lev[cand] - 1, idx[cand] >> 1
+            # leaves after refinement at level >= plev + 2 in a neighbour region forbid
+            after_lev = np.concatenate([lev[~refine], np.repeat(lev[refine] + 1, 2 ** D)])
+            after_idx = np.concatenate([idx[~refine], np.repeat(2 * idx[refine], 2 ** D, 0)])
+            deep = {}
+            for m in np.unique(plev):
+                sel = after_lev >= m + 2
+                deep[m] = np.unique(lat.key(np.full(int(sel.sum()), m),
+                                            after_idx[sel] >> (after_lev[sel] - m)[:, None]))
+            ok = np.ones(len(cand), bool)
+            for d in range(D):
+                for side in (-1, 1):
+                    nb = pidx.copy()
+                    nb[:, d] += side
+                    for m, keys in deep.items():
+                        at = plev == m
+                        ok[at] &= ~np.isin(lat.key(plev[at], nb[at]), keys)
+            group_ok = np.ones(len(uk), bool)
+            np.logical_and.at(group_ok, inv, ok)
+            keep = group_ok[inv]
+            cand, inv = cand[keep], inv[keep]
+        if not refine.any() and not len(cand):
+            return 0
+        U = fvm_numpy.cons_matrix(own)
+        parts_lev, parts_idx, parts_U = [], [], []
+        merged = np.zeros(n, bool)
+        merged[cand] = True
+        stay = ~refine & ~merged
+        parts_lev.append(lev[stay])
+        parts_idx.append(idx[stay])
+        parts_U.append(U[stay])
+        f = np.flatnonzero(refine)
+        if len(f):
+            cl, ci, cu = self._children(lev[f], idx[f], U[f],
+                                        None if slopes is None else slopes[1][f],
+                                        None if slopes is None else slopes[0][f])
+            parts_lev.append(cl)
+            parts_idx.append(ci)
+            parts_U.append(cu)
+        if len(cand):
+            order = np.argsort(inv, kind="stable")
+            members = cand[order].reshape(-1, 2 ** D)
+            parts_lev.append(lev[members[:, 0]] - 1)
+            parts_idx.append(idx[members[:, 0]] >> 1)
+            parts_U.append(_symmetric_sum(U[members], axis=1) / 2 ** D)
+        self._replace(np.concatenate(parts_lev), np.concatenate(parts_idx),
+                      np.concatenate(parts_U))
+        return int(refine.sum() + len(cand))
+
+    def _children(self, lev, idx, U, dsum, cnt):
+        """2^dim children per parent: U + sum_d g_d (+-h/4), minmod slopes of the mean
+        one-sided differences; parents whose children are not admissible pass their
+        own state."""
+        D, K = self.dim, self.st.nmat
+        m = len(lev)
+        bits = ((np.arange(2 ** D)[:, None] >> np.arange(D)[None, :]) & 1)  # (2^D, D)
+        h = self.lattice.h0 / 2.0 ** lev
+        if dsum is None:
+            G = np.zeros((m, D, U.shape[1]))
+        else:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                back = dsum[:, :, 0] / cnt[:, :, 0, None]
+                fore = dsum[:, :, 1] / cnt[:, :, 1, None]
+            have = (cnt > 0).all(axis=2)[..., None]
+            G = np.where(have, _minmod(np.nan_to_num(back), np.nan_to_num(fore)), 0.0)
+        sgn = 2.0 * bits - 1.0  # (2^D, D)
+        off = sgn[None, :, :] * (0.25 * h)[:, None, None]  # (m, 2^D, D)
+        terms = G[:, None, :, :] * off[..., None]  # (m, 2^D, D, nv)
+        Uc = U[:, None, :] + _symmetric_sum(terms, axis=2)
+        if K > 1:
+            a = Uc[..., K + D + 1:]
+            a /= a.sum(axis=-1, keepdims=True)
+        flat = Uc.reshape(m * 2 ** D, -1)
+        scratch = np.zeros(len(flat), dtype=self.cells.dtype)
+        ok = fvm_numpy.cons_to_prim(self.st, scratch, flat).reshape(m, 2 ** D).all(axis=1)
+        Uc = np.where(ok[:, None, None], Uc, U[:, None, :])
+        clev = np.repeat(lev + 1, 2 ** D)
+        cidx = (2 * idx[:, None, :] + bits[None, :, :]).reshape(-1, D)
+        return clev, cidx, Uc.reshape(m * 2 ** D, -1)
+
+    def _replace(self, lev, idx, U):
+        """A new cell Storage from tree positions and conserved states (ordered by the
+        finest-lattice position, z slowest, x fastest: the order of cartesian_cells)."""
+        D = self.dim
+        fine = idx << (self.levels - lev)[:, None]
+        order = np.lexsort(tuple(fine[:, d] for d in range(D)))
+        lev, idx, U = lev[order], idx[order], U[order]
+        cells = Storage(self.cells.dtype, len(lev))
+        d = cells.data
+        c, h = self.lattice.centres(lev, idx)
+        for k, a in enumerate(AXES[:D]):
+            d["coords"][a] = c[:, k]
+        d["size"]["value"] = h
+        d["horizon"]["value"] = GHOST_LAYERS * h
+        d["level"] = lev
+        for v, name in enumerate(d.dtype["conserved"].names):
+            d["conserved"][name] = U[:, v]
+        fvm_numpy.prim(self._scratch_state(d), 0, len(d))
+        self.sets["cells"] = cells
+        self.elements_changed("cells")
+
+    # ---- output ------------------------------------------------------------------------
+    def grid(self, field="density"):
+        """A field on the lattice of the finest cells (each cell painted over its block)."""
+        from pyphia_lite.plot import values
+
+        data = self.cells.data
+        lat = self.lattice
+        x = np.stack([data["coords"][a] for a in AXES[: self.dim]], axis=1)
+        lev, idx = lat.locate(x, data["size"]["value"])
+        top = int(lev.max()) if len(lev) else 0
+        shape = lat.shape0 << top
+        out = np.full(shape[::-1], np.nan)
+        vals = values(data, field)
+        for m in np.unique(lev):
+            sel = np.flatnonzero(lev == m)
+            r = 1 << (top - m)
+            off = np.indices((r,) * self.dim).reshape(self.dim, -1).T  # (r^D, D)
+            fine = (idx[sel, None, :] * r + off[None]).reshape(-1, self.dim)
+            out[tuple(fine[:, d] for d in range(self.dim - 1, -1, -1))] = np.repeat(
+                vals[sel], len(off), axis=0)
+        return out
+
+    def resolution(self):
+        data = self.cells.data
+        return (f"{len(data):,} cells, levels 0-{self.levels} over "
+                + " × ".join(str(int(k)) for k in self.lattice.shape0))

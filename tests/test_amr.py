@@ -1,0 +1,162 @@
+"""Adapted Euler meshes: conservation and positivity of the adaptation, symmetry, the
+2:1 balance, faces equal to the topology restoration, levels=0 equal to the uniform run."""
+
+import numpy as np
+import pytest
+
+from pyphia_lite import scenes
+from pyphia_lite.data.types import AXES
+from pyphia_lite.eos import IdealGas
+from pyphia_lite.methods import amr
+from pyphia_lite.methods.euler import Euler, cartesian_cells
+
+CONSERVED = ("mass", "momentum_x", "momentum_y", "energy")
+
+
+def totals_close(a, b, keys, tol=1e-13):
+    scale = max(abs(a["mass"]), abs(a["energy"]))
+    for k in keys:
+        assert abs(a[k] - b[k]) <= tol * scale, (k, a[k], b[k])
+
+
+def sedov(n=8, levels=2, **kw):
+    return scenes.create("sedov", method="fvm", n=n, dim=2, levels=levels, **kw)
+
+
+def test_initial_refinement_reaches_the_finest_level_at_the_blast():
+    sim = sedov(levels=3)
+    d = sim.cells.data
+    assert isinstance(sim, amr.AdaptiveEuler) and d["level"].max() == 3
+    r = np.hypot(d["coords"]["x"], d["coords"]["y"])
+    assert (d["level"][r < 0.05] == 3).all() and (d["level"][r > 0.49] == 0).all()
+    assert len(d) < 0.25 * 64 * 64
+    # the blast energy of the uniform fine run, in the central finest cells
+    ambient = 1e-5 / (2.0 / 3.0) * (1.0 - 4.0 / 64**2)
+    assert abs(sim.totals()["energy"] - (1.0 + ambient)) < 1e-12
+
+
+def test_levels0_equals_the_uniform_run():
+    def init(d):
+        x, y = d["coords"]["x"], d["coords"]["y"]
+        d["density"]["value"] = 1.0 + 0.5 * (x > 0.3) + 0.2 * np.sin(7 * y)
+        d["velocity"]["x"] = 0.3 * np.cos(5 * y)
+        d["pressure"]["value"] = 1.0 + (x * x + y * y < 0.05)
+
+    runs = []
+    for cls, make in ((Euler, cartesian_cells), (amr.AdaptiveEuler, amr.adapted_cells)):
+        cells = make((12, 12), 0.0, 1.0)
+        init(cells.data)
+        sim = cls(cells, materials=IdealGas(1.4), lower=0.0, upper=1.0,
+                  boundary={"x-": "reflecting", "y+": "periodic", "y-": "periodic"})
+        for _ in range(8):
+            sim.step()
+        runs.append(sim.cells.data)
+    for name in ("conserved", "density", "pressure"):
+        for f in runs[0][name].dtype.names:
+            assert np.array_equal(runs[0][name][f], runs[1][name][f]), (name, f)
+    assert type(sedov(levels=0)) is Euler
+
+
+def test_tree_faces_equal_the_restored_topology():
+    from pyphia_lite.mesh.topology import face_list
+
+    sim = sedov(levels=2)
+    sim.refresh_aliens("cells")
+    arr = sim.cells.with_aliens
+    mine = amr.tree_faces(arr, sim.lattice)
+    ref = face_list(arr, n_own=None)
+
+    def rows(f):
+        n = np.stack([f["normal"][a] for a in AXES[:2]], axis=1)
+        sign = np.where(f["right"] >= 0, 1.0, 1.0)[:, None]
+        # an interior face as (lower index, higher index, normal from the lower one)
+        lo = np.minimum(f["left"], np.where(f["right"] < 0, f["left"], f["right"]))
+        flip = np.where((f["right"] >= 0) & (f["left"] != lo), -1.0, 1.0)[:, None]
+        hi = np.where(f["right"] < 0, -1, np.maximum(f["left"], f["right"]))
+        t = np.column_stack([lo, hi, np.rint(n * flip * sign), f["area"]])
+        return t[np.lexsort(t.T[::-1])]
+
+    a, b = rows(mine), rows(ref)
+    assert a.shape == b.shape and np.allclose(a, b, rtol=1e-12, atol=0)
+    assert (np.diff(arr["size"]["value"]) != 0).any()  # a graded mesh indeed
+
+
+def _balanced(sim):
+    return len(amr.balance_violations(sim.cells.data, sim.lattice)) == 0
+
+
+def test_balance_checker_finds_a_violation():
+    cells = amr.adapted_cells((4, 4), 0.0, 1.0)
+    cells.data["density"]["value"] = cells.data["pressure"]["value"] = 1.0
+    sim = amr.AdaptiveEuler(cells, levels=3, materials=IdealGas(1.4), lower=0.0, upper=1.0)
+    corner = (sim.cells.data["level"] == 0) & (sim.cells.data["coords"]["x"] < 0.25) \
+        & (sim.cells.data["coords"]["y"] < 0.25)
+    # refine one corner cell twice without balance: level 2 next to level 0
+    lat = sim.lattice
+    lev, idx = np.zeros(16, np.int64), np.indices((4, 4))[::-1].reshape(2, -1).T
+    keep = ~corner
+    kids = 2 * idx[corner] + np.array([[0, 0], [1, 0], [0, 1]])
+    grand = 2 * (2 * idx[corner] + np.array([[1, 1]])) + np.array([[0, 0], [1, 0], [0, 1],
+                                                                   [1, 1]])
+    L = np.concatenate([lev[keep], np.ones(3, np.int64), np.full(4, 2)])
+    Ix = np.concatenate([idx[keep], kids, grand])
+    U = np.tile(np.array([[1.0, 0.0, 0.0, 2.5]]), (len(L), 1))
+    sim._replace(L, Ix, U)
+    assert _balanced(sim) is False
+    assert lat.levels == 3
+
+
+@pytest.mark.parametrize("scene,kw,keys", [
+    ("sedov", {"n": 8, "dim": 2, "levels": 3, "t_end": 0.05}, CONSERVED),
+    ("shock_bubble", {"ny": 6, "levels": 2, "t_end": 0.3},
+     ("mass", "mass_air", "mass_helium", "momentum_x", "momentum_y", "energy")),
+    ("quadrants", {"n": 8, "levels": 2, "t_end": 0.2}, CONSERVED),
+    ("riemann", {"n": 25, "levels": 3, "t_end": 0.2}, ("mass", "momentum_x", "energy")),
+])
+def test_adaptation_conserves_keeps_positivity_and_balance(scene, kw, keys):
+    sim = scenes.create(scene, method="fvm", **kw)
+    refined = merged = 0
+    while sim.time < sim.t_end:
+        sim.step(sim.next_dt())  # the dt from the present mesh (no adaptation within)
+        before = sim.totals()
+        n0 = len(sim.cells.data)
+        lv0 = sim.cells.data["level"].copy()
+        sim.adapt()
+        totals_close(before, sim.totals(), keys)
+        d = sim.cells.data
+        assert (d["density"]["value"] > 0).all() and (d["pressure"]["value"] > 0).all()
+        assert _balanced(sim)
+        if sim.st.nmat > 1:
+            f = np.stack([d["fraction"][m] for m in sim.material_names], axis=1)
+            assert (f >= -1e-12).all() and (f <= 1 + 1e-12).all()  # (the solver's traces)
+            assert np.abs(f.sum(axis=1) - 1).max() < 1e-12
+        refined += len(d) > n0
+        merged += (d["level"].sum() < lv0.sum()) or len(d) < n0
+    assert refined and merged  # both directions were exercised
+    assert sim.cells.data["level"].max() == kw["levels"]
+
+
+def test_prolongation_makes_no_new_extrema():
+    sim = sedov(levels=3, t_end=0.02)
+    sim.run()
+    before = sim.cells.data["conserved"].copy()
+    refine = np.ones(len(before), bool)
+    cnt, _, dsum = sim._neighbour_sums(amr.fvm_numpy.cons_matrix)
+    sim._regrid(refine & (sim.cells.data["level"] < 3), np.zeros_like(refine), (cnt, dsum))
+    after = sim.cells.data["conserved"]
+    for f in before.dtype.names:
+        assert after[f].min() >= before[f].min() - 1e-14 * np.abs(before[f]).max()
+        assert after[f].max() <= before[f].max() + 1e-14 * np.abs(before[f]).max()
+
+
+def test_symmetric_blast_stays_symmetric():
+    sim = sedov(n=8, levels=3, t_end=0.04)
+    sim.run()
+    rho = sim.grid("density")
+    lev = sim.grid("level")
+    assert sim.adaptations > 3
+    assert np.array_equal(lev, lev[::-1]) and np.array_equal(lev, lev[:, ::-1])
+    assert np.array_equal(lev, lev.T)
+    scale = rho.max()
+    for img in (rho[::-1], rho[:, ::-1], rho.T):
+        assert np.abs(rho - img).max() < 1e-10 * scale
