@@ -141,8 +141,9 @@ def test_prolongation_makes_no_new_extrema():
     sim.run()
     before = sim.cells.data["conserved"].copy()
     refine = np.ones(len(before), bool)
-    cnt, _, dsum = sim._neighbour_sums(amr.fvm_numpy.cons_matrix)
-    sim._regrid(refine & (sim.cells.data["level"] < 3), np.zeros_like(refine), (cnt, dsum))
+    _, cnt, _, dsum = sim._neighbour_sums()
+    sim._regrid(refine & (sim.cells.data["level"] < 3), np.zeros_like(refine),
+                (cnt, dsum[..., 2:]))
     after = sim.cells.data["conserved"]
     for f in before.dtype.names:
         assert after[f].min() >= before[f].min() - 1e-14 * np.abs(before[f]).max()

@@ -35,6 +35,8 @@ References: Löhner (1987), CMAME 61, 323 (the indicator, with the noise filter
 ``eps``); Berger & Colella (1989), JCP 82, 64 (conservative refinement).
 """
 
+import time
+
 import numpy as np
 
 from pyphia_lite.data import Storage
@@ -194,24 +196,28 @@ def balance_violations(cells, lattice):
     return np.concatenate(bad) if bad else np.zeros((0, 2), np.int64)
 
 
-def side_sums(faces, n, dim, values, coords):
-    """Per cell, axis and side (0 = minus, 1 = plus): the number of face neighbours,
-    the sum of their ``values`` (n, nv) and of the one-sided differences
-    :math:`(v_j - v_i)/(x_j - x_i)_d`."""
-    inner = faces[faces["right"] >= 0]
-    l, r = inner["left"], inner["right"]
-    nvec = np.stack([inner["normal"][a] for a in AXES[:dim]], axis=1)
-    ax = np.argmax(np.abs(nvec), axis=1)
-    fwd = (nvec[np.arange(len(inner)), ax] > 0).astype(int)
+def side_sums(st, values, coords):
+    """Per cell (own + aliens), axis and side (0 = minus, 1 = plus), over the face
+    neighbours of the Euler method's cell -> face table (``st.cell_face_off``,
+    ``st.cell_nb``, ``st.cell_dir``): their number, the sum of their ``values``
+    (n, nv) and of the one-sided differences :math:`(v_j - v_i)/(x_j - x_i)_d`;
+    arrays (n, dim, 2[, nv])."""
+    n, dim = len(coords), coords.shape[1]
+    off = st.cell_face_off
+    cell = np.repeat(np.arange(n), np.diff(off[: n + 1]))
+    nb, code = st.cell_nb[: len(cell)], st.cell_dir[: len(cell)]
+    slot = cell * (2 * dim) + code
+    size = n * 2 * dim
+    cnt = np.bincount(slot, minlength=size).astype(float).reshape(n, dim, 2)
+    dist = coords[nb, code // 2] - coords[cell, code // 2]
     nv = values.shape[1]
-    cnt = np.zeros((n, dim, 2))
-    vsum = np.zeros((n, dim, 2, nv))
-    dsum = np.zeros((n, dim, 2, nv))
-    diff = (values[r] - values[l]) / (coords[r, ax] - coords[l, ax])[:, None]
-    for a, b, s in ((l, r, fwd), (r, l, 1 - fwd)):
-        np.add.at(cnt, (a, ax, s), 1.0)
-        np.add.at(vsum, (a, ax, s), values[b])
-        np.add.at(dsum, (a, ax, s), diff)
+    vsum = np.empty((n, dim, 2, nv))
+    dsum = np.empty((n, dim, 2, nv))
+    for v in range(nv):
+        col = values[:, v]
+        vsum[..., v] = np.bincount(slot, col[nb], minlength=size).reshape(n, dim, 2)
+        dsum[..., v] = np.bincount(slot, (col[nb] - col[cell]) / dist,
+                                   minlength=size).reshape(n, dim, 2)
     return cnt, vsum, dsum
 
 
@@ -303,29 +309,30 @@ class AdaptiveEuler(Euler):
             self._adapted_at = self.step_count
         return super().stable_dt()
 
-    def _neighbour_sums(self, values):
+    def _neighbour_sums(self):
+        """Fresh aliens and faces, then :func:`side_sums` of density, pressure and the
+        conserved variables (own cells' rows only)."""
         self.refresh_aliens("cells")
         if self._faces_key != self._plan_key or self._faces_key is None:
             self._build_faces()
         arr = self.cells.with_aliens
         x = np.stack([arr["coords"][a] for a in AXES[: self.dim]], axis=1)
-        return side_sums(self.st.faces, len(arr), self.dim, values(arr), x)
-
-    def _indicator_values(self, arr):
-        return np.stack([arr["density"]["value"], arr["pressure"]["value"]], axis=1)
-
-    def flags(self):
-        """(refine, coarsen) flags of the own cells from the present state."""
+        vals = np.column_stack([arr["density"]["value"], arr["pressure"]["value"],
+                                fvm_numpy.cons_matrix(arr)])
+        cnt, vsum, dsum = side_sums(self.st, vals, x)
         n = self.cells.n_own
-        cnt, vsum, _ = self._neighbour_sums(self._indicator_values)
-        arr = self.cells.with_aliens
-        e = lohner_indicator(self._indicator_values(arr), cnt, vsum)[:n]
+        return vals[:n], cnt[:n], vsum[:n], dsum[:n]
+
+    def flags(self, sums=None):
+        """(refine, coarsen) flags of the own cells from the present state."""
+        vals, cnt, vsum, _ = self._neighbour_sums() if sums is None else sums
+        e = lohner_indicator(vals[:, :2], cnt, vsum[..., :2])
         refine = e > self.refine_threshold
         zone = refine.copy()
-        faces = self.st.faces
-        inner = faces[(faces["right"] >= 0)]
-        own = (inner["left"] < n) & (inner["right"] < n)
-        l, r = inner["left"][own], inner["right"][own]
+        n = self.cells.n_own
+        faces = self.st.faces[: self.st.n_flux]
+        own = (faces["left"] < n) & (faces["right"] < n)
+        l, r = faces["left"][own], faces["right"][own]
         for _ in range(self.buffer):
             grown = zone.copy()
             grown[l[zone[r]]] = True
@@ -336,17 +343,19 @@ class AdaptiveEuler(Euler):
     def adapt(self, passes=None):
         """Refine and coarsen once (up to ``levels`` refinement passes); returns the
         number of cells changed."""
+        t0 = time.perf_counter()
         changed = 0
         for p in range(self.levels if passes is None else passes):
-            refine, coarsen = self.flags()
+            sums = self._neighbour_sums()
+            refine, coarsen = self.flags(sums)
             if p:
                 coarsen[:] = False
-            cnt, _, dsum = self._neighbour_sums(fvm_numpy.cons_matrix)
-            c = self._regrid(refine, coarsen, (cnt, dsum))
+            c = self._regrid(refine, coarsen, (sums[1], sums[3][..., 2:]))
             changed += c
-            if not c:
+            if not (c and self._below_top):  # no flagged cell short of the finest level
                 break
         self.adaptations += 1
+        self.timings["adapt"] = self.timings.get("adapt", 0.0) + time.perf_counter() - t0
         return changed
 
     def initialise(self, init):
@@ -372,6 +381,7 @@ class AdaptiveEuler(Euler):
         lev, idx = lat.locate(x, own["size"]["value"])
         find = _Finder(lat, lev, idx)
         refine = refine & (lev < self.levels)
+        self._below_top = bool((lev[refine] + 1 < self.levels).any())
         while True:  # 2:1: a coarser face neighbour of a refined cell refines too
             new = np.zeros(n, bool)
             f = np.flatnonzero(refine)
