@@ -1,0 +1,207 @@
+"""Adapted Euler meshes against the uniform mesh of the finest cell size (issue 22).
+
+Sedov 2D (gamma = 5/3, E = 1, t = 0.1; errors against the self-similar solution) and
+``shock_bubble`` (helium, t = 0.6 by default; errors against a uniform reference run at
+twice the finest resolution): for each ``levels=L`` over a base mesh, the adapted run and
+the uniform run of its finest cell, side by side in one process -- steps, cells (mean
+over the steps and the largest), CPU time (``time.process_time``: the machine is shared,
+the wall time measures the other jobs too), L1(rho) and the shock position error; then a
+work-precision chart (L1 against CPU time).
+
+Writes ``benchmarks/results/amr.md`` and ``benchmarks/results/amr_work_precision.png``.
+Run: ``.venv/bin/python benchmarks/amr.py [--quick]`` (``--quick``: smaller meshes).
+"""
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pyphia_lite import scenes
+from pyphia_lite.exact.sedov import SedovSolution
+
+RESULTS = Path(__file__).parent / "results"
+#: the adaptation settings of the study (--set keys of the scenes): the Sedov shock is
+#: sharp (Löhner's indicator ~1 at it), the Mach 1.22 shock of shock_bubble is spread over
+#: 3-4 cells (indicator ~0.2-0.5: it is lost with refine=0.8, measured)
+AMR = {"sedov": {"adapt_every": 16, "buffer": 6, "coarsen": 0.4},
+       "shock_bubble": {"adapt_every": 8, "buffer": 4, "refine": 0.3, "coarsen": 0.1}}
+
+
+def run(scene, **kw):
+    """Run a scene to its end; CPU and wall time, steps and the cell counts."""
+    sim = scenes.create(scene, method="fvm", **kw)
+    cells = []
+    c0, w0 = time.process_time(), time.perf_counter()
+    while sim.time < sim.t_end:
+        sim.step()
+        cells.append(len(sim.cells.data))
+    return {"sim": sim, "cpu": time.process_time() - c0, "wall": time.perf_counter() - w0,
+            "steps": sim.step_count, "mean": float(np.mean(cells)), "max": int(max(cells))}
+
+
+# ---- Sedov --------------------------------------------------------------------------------
+def sedov_errors(sim):
+    """L1(rho) against the self-similar profile at the cell centres, and the relative
+    error of the shock radius (the outermost radius where the volume-weighted ring
+    average of rho falls through half its jump)."""
+    d = sim.cells.data
+    r = np.hypot(d["coords"]["x"], d["coords"]["y"])
+    V = d["size"]["value"] ** 2
+    exact = SedovSolution(5.0 / 3.0, 2)
+    rho = d["density"]["value"]
+    l1 = float(np.sum(np.abs(rho - exact.profile(r, sim.time)[0]) * V))
+    h = float(d["size"]["value"].min())
+    k = (r / h).astype(int)
+    prof = np.bincount(k, rho * V) / np.maximum(np.bincount(k, V), 1e-300)
+    rc = (np.arange(len(prof)) + 0.5) * h
+    kmax = int(np.argmax(prof))
+    half = 1.0 + 0.5 * (prof[kmax] - 1.0)
+    j = kmax + int(np.flatnonzero(prof[kmax:] < half)[0])
+    radius = rc[j - 1] + (prof[j - 1] - half) / (prof[j - 1] - prof[j]) * h
+    return l1, abs(radius / exact.shock_radius(sim.time) - 1.0)
+
+
+# ---- shock_bubble ---------------------------------------------------------------------------
+def bubble_fields(sim, ny_ref):
+    """Density and pressure on the lattice of the reference (ny_ref across), each cell
+    painted over the reference cells it covers."""
+    out = []
+    for field in ("density", "pressure"):
+        g = sim.grid(field)
+        r = ny_ref // g.shape[0]
+        out.append(np.kron(g, np.ones((r, r))))
+    return out
+
+
+def shock_x(p, p_mid):
+    """The incident shock's position: per row the last column with p above ``p_mid``,
+    the median over the rows (in reference cells)."""
+    above = p > p_mid
+    last = above.shape[1] - 1 - np.argmax(above[:, ::-1], axis=1)
+    return float(np.median(last))
+
+
+def bubble_errors(sim, ref_rho, ref_p, p_mid, ny_ref):
+    rho, p = bubble_fields(sim, ny_ref)
+    h = 0.5 / ny_ref
+    l1 = float(np.abs(rho - ref_rho).sum() * h * h)
+    return l1, abs(shock_x(p, p_mid) - shock_x(ref_p, p_mid)) * h
+
+
+# ---- the study ------------------------------------------------------------------------------
+def row(name, res, l1, pos, uni=None):
+    cells = f"{res['mean']:.0f} / {res['max']}"
+    ratio = ""
+    if uni is not None:
+        ratio = (f"{res['mean'] / uni['mean']:.2f} / {res['max'] / uni['max']:.2f} | "
+                 f"{res['cpu'] / uni['cpu']:.2f} | {l1 / uni['l1']:.2f} | "
+                 f"{pos / uni['pos'] if uni['pos'] > 0 else float('nan'):.2f}")
+    else:
+        ratio = " | | | "
+    return (f"| {name} | {res['steps']} | {cells} | {res['cpu']:.2f} | {res['wall']:.1f} | "
+            f"{l1:.4g} | {pos:.3g} | {ratio} |")
+
+
+HEADER = ("| run | steps | cells mean / max | CPU s | wall s | L1(rho) | shock error | "
+          "cells ratio mean / max | CPU ratio | L1 ratio | shock ratio |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|")
+
+
+def study_sedov(n0, levels, lines, points):
+    lines += [f"\n## Sedov 2D, base {n0}^2, t = 0.1 (shock error: relative, radius)\n",
+              HEADER]
+    for L in levels:
+        out = {}
+        for kind in ("uniform", "adapted"):
+            kw = ({"n": n0 * 2**L} if kind == "uniform"
+                  else {"n": n0, "levels": L, **AMR["sedov"]})
+            res = run("sedov", dim=2, **kw)
+            res["l1"], res["pos"] = sedov_errors(res["sim"])
+            out[kind] = res
+            points.setdefault(("sedov", kind), []).append((res["cpu"], res["l1"]))
+            print(f"sedov L={L} {kind}: cpu {res['cpu']:.2f} L1 {res['l1']:.4g}", flush=True)
+        u, a = out["uniform"], out["adapted"]
+        lines.append(row(f"uniform {n0 * 2**L}^2", u, u["l1"], u["pos"]))
+        lines.append(row(f"levels={L} over {n0}^2", a, a["l1"], a["pos"], u))
+
+
+def study_bubble(ny0, levels, t_end, lines, points):
+    top = max(levels)
+    ny_ref = 2 * ny0 * 2**top
+    ref = run("shock_bubble", ny=ny_ref, t_end=t_end)
+    ref_rho, ref_p = bubble_fields(ref["sim"], ny_ref)
+    from pyphia_lite.scenes.fvm_scenes import shock_state
+
+    p_mid = 0.5 * (1.0 + shock_state(1.22)[2])
+    lines += [f"\n## shock_bubble (helium), base {4 * ny0} x {ny0}, t = {t_end}: errors "
+              f"against the uniform run at ny = {ny_ref} ({ref['cpu']:.1f} s CPU); shock "
+              "error: |x_shock - x_ref| of the incident shock\n", HEADER]
+    for L in levels:
+        out = {}
+        for kind in ("uniform", "adapted"):
+            kw = ({"ny": ny0 * 2**L} if kind == "uniform"
+                  else {"ny": ny0, "levels": L, **AMR["shock_bubble"]})
+            res = run("shock_bubble", t_end=t_end, **kw)
+            res["l1"], res["pos"] = bubble_errors(res["sim"], ref_rho, ref_p, p_mid, ny_ref)
+            out[kind] = res
+            points.setdefault(("shock_bubble", kind), []).append((res["cpu"], res["l1"]))
+            print(f"bubble L={L} {kind}: cpu {res['cpu']:.2f} L1 {res['l1']:.4g}", flush=True)
+        u, a = out["uniform"], out["adapted"]
+        lines.append(row(f"uniform {4 * ny0 * 2**L} x {ny0 * 2**L}", u, u["l1"], u["pos"]))
+        lines.append(row(f"levels={L} over {4 * ny0} x {ny0}", a, a["l1"], a["pos"], u))
+
+
+def chart(points, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, scene in zip(axes, ("sedov", "shock_bubble")):
+        for kind, style in (("uniform", "o-"), ("adapted", "s--")):
+            pts = sorted(points.get((scene, kind), []))
+            if pts:
+                ax.loglog(*zip(*pts), style, label=kind)
+        ax.set_xlabel("CPU time [s] (shared machine)")
+        ax.set_ylabel("L1(rho)")
+        ax.set_title(scene)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    load = os.getloadavg()
+    lines = ["# Adapted Euler meshes against the uniform mesh of the finest cell",
+             "", f"`benchmarks/amr.py{' --quick' if args.quick else ''}`; adaptation "
+             f"settings {AMR} (Löhner indicator on density and pressure; refine=0.8 "
+             "where not given); "
+             f"load average at the start {load[0]:.1f} on 2 cores: CPU times "
+             "(process_time, all threads) are the measure, wall times include waiting.",
+             "Ratios are adapted / uniform of the same row pair; cells mean = over the steps."]
+    points = {}
+    t0 = time.perf_counter()
+    if args.quick:
+        study_sedov(16, (2, 3), lines, points)
+        study_bubble(8, (1, 2), 0.3, lines, points)
+    else:
+        study_sedov(16, (2, 3, 4), lines, points)
+        study_bubble(8, (1, 2, 3), 0.6, lines, points)
+    lines.append(f"\nTotal {time.perf_counter() - t0:.0f} s wall; load average at the end "
+                 f"{os.getloadavg()[0]:.1f}.")
+    RESULTS.mkdir(exist_ok=True)
+    name = "amr_quick" if args.quick else "amr"
+    (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
+    chart(points, RESULTS / f"{name}_work_precision.png")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
