@@ -114,18 +114,25 @@ def study_sedov(n0, levels, lines, points):
     lines += [f"\n## Sedov 2D, base {n0}^2, t = 0.1 (shock error: relative, radius)\n",
               HEADER]
     for L in levels:
-        out = {}
-        for kind in ("uniform", "adapted"):
-            kw = ({"n": n0 * 2**L} if kind == "uniform"
-                  else {"n": n0, "levels": L, **AMR["sedov"]})
-            res = run("sedov", dim=2, **kw)
-            res["l1"], res["pos"] = sedov_errors(res["sim"])
-            out[kind] = res
-            points.setdefault(("sedov", kind), []).append((res["cpu"], res["l1"]))
-            print(f"sedov L={L} {kind}: cpu {res['cpu']:.2f} L1 {res['l1']:.4g}", flush=True)
-        u, a = out["uniform"], out["adapted"]
-        lines.append(row(f"uniform {n0 * 2**L}^2", u, u["l1"], u["pos"]))
-        lines.append(row(f"levels={L} over {n0}^2", a, a["l1"], a["pos"], u))
+        pair("sedov", {"n": n0 * 2**L, "dim": 2}, {"n": n0, "levels": L, "dim": 2},
+             sedov_errors, lines, points,
+             (f"uniform {n0 * 2**L}^2", f"levels={L} over {n0}^2"))
+
+
+def pair(scene, uniform, adapted, errors, lines, points, names):
+    """The uniform run and the adapted one (the study's settings), their errors
+    (``errors(sim) -> (l1, shock error)``) and two table rows."""
+    out = {}
+    for kind, kw in (("uniform", uniform), ("adapted", {**adapted, **AMR[scene]})):
+        res = run(scene, **kw)
+        res["l1"], res["pos"] = errors(res["sim"])
+        out[kind] = res
+        points.setdefault((scene, kind), []).append((res["cpu"], res["l1"]))
+        print(f"{scene} {names[1]} {kind}: cpu {res['cpu']:.2f} L1 {res['l1']:.4g}",
+              flush=True)
+    u, a = out["uniform"], out["adapted"]
+    lines.append(row(names[0], u, u["l1"], u["pos"]))
+    lines.append(row(names[1], a, a["l1"], a["pos"], u))
 
 
 def study_bubble(ny0, levels, t_end, lines, points):
@@ -140,18 +147,10 @@ def study_bubble(ny0, levels, t_end, lines, points):
               f"against the uniform run at ny = {ny_ref} ({ref['cpu']:.1f} s CPU); shock "
               "error: |x_shock - x_ref| of the incident shock\n", HEADER]
     for L in levels:
-        out = {}
-        for kind in ("uniform", "adapted"):
-            kw = ({"ny": ny0 * 2**L} if kind == "uniform"
-                  else {"ny": ny0, "levels": L, **AMR["shock_bubble"]})
-            res = run("shock_bubble", t_end=t_end, **kw)
-            res["l1"], res["pos"] = bubble_errors(res["sim"], ref_rho, ref_p, p_mid, ny_ref)
-            out[kind] = res
-            points.setdefault(("shock_bubble", kind), []).append((res["cpu"], res["l1"]))
-            print(f"bubble L={L} {kind}: cpu {res['cpu']:.2f} L1 {res['l1']:.4g}", flush=True)
-        u, a = out["uniform"], out["adapted"]
-        lines.append(row(f"uniform {4 * ny0 * 2**L} x {ny0 * 2**L}", u, u["l1"], u["pos"]))
-        lines.append(row(f"levels={L} over {4 * ny0} x {ny0}", a, a["l1"], a["pos"], u))
+        pair("shock_bubble", {"ny": ny0 * 2**L, "t_end": t_end},
+             {"ny": ny0, "levels": L, "t_end": t_end},
+             lambda sim: bubble_errors(sim, ref_rho, ref_p, p_mid, ny_ref), lines, points,
+             (f"uniform {4 * ny0 * 2**L} x {ny0 * 2**L}", f"levels={L} over {4 * ny0} x {ny0}"))
 
 
 def chart(points, path):
