@@ -12,7 +12,7 @@ Contract
   :func:`pyphia_lite.mesh.topology.face_list`, held equal by a test); the MUSCL
   slopes of the Euler kernels are the mean one-sided differences over the face
   neighbours, valid on these meshes.  One global time step.
-* Every ``adapt_every`` steps, before the step's dt is chosen (:meth:`stable_dt`),
+* Every ``adapt_every`` steps, before the step's dt is chosen (``stable_dt``),
   :meth:`AdaptiveEuler.adapt` flags cells by Löhner's indicator
   (:func:`lohner_indicator`) on density and pressure: above ``refine`` a cell is
   refined (with ``buffer`` layers of face neighbours around it, so a shock does not
@@ -28,8 +28,9 @@ Contract
   round-off; volume fractions are carried like the other variables (and renormalised
   to sum to one in children).
 * ``levels=0`` runs the adaptation machinery on a uniform mesh: the same results as
-  :class:`Euler` (a test holds them equal).  Serial only (an MPI decomposition is an
-  InputError): refinement decisions across ranks are not implemented.
+  :class:`~pyphia_lite.methods.euler.Euler` (a test holds them equal).  Serial only (an
+  MPI decomposition is an InputError): refinement decisions across ranks are not
+  implemented.
 
 References: Löhner (1987), CMAME 61, 323 (the indicator, with the noise filter
 ``eps``); Berger & Colella (1989), JCP 82, 64 (conservative refinement).
@@ -249,7 +250,7 @@ def _symmetric_sum(terms, axis):
 
 
 class AdaptiveEuler(Euler):
-    """:class:`Euler` on an adapted tree mesh (see the module).
+    """:class:`~pyphia_lite.methods.euler.Euler` on an adapted tree mesh (see the module).
 
     Parameters
     ----------
@@ -264,7 +265,7 @@ class AdaptiveEuler(Euler):
     buffer : int
         Layers of face neighbours refined around a flagged cell.
     **kwargs
-        As :class:`Euler` (``faces`` is the tree's own face list).
+        As :class:`~pyphia_lite.methods.euler.Euler` (``faces`` is the tree's own face list).
     """
 
     def __init__(self, cells, *, levels=0, refine=0.8, coarsen=0.2, adapt_every=4, buffer=2,
