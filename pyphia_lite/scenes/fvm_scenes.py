@@ -174,7 +174,8 @@ QUADRANTS_CONFIG3 = ((1.5, 0.0, 0.0, 1.5), (0.5323, 1.206, 0.0, 0.3),
 
 @scene("quadrants", method="fvm")
 def quadrants(n=200, gamma=1.4, t_end=0.3, x0=0.5, y0=0.5, scheme=DEFAULT_SCHEME, cfl=0.6,
-              backend="c", levels=0, refine=0.8, coarsen=0.2, adapt_every=4, buffer=2):
+              backend="c", update="hancock", levels=0, refine=0.8, coarsen=0.2, adapt_every=4,
+              buffer=2):
     """2D four-quadrant Riemann problem, Lax & Liu (1998) configuration 3, on [0, 1]^2.
 
     Parameters
@@ -189,6 +190,7 @@ def quadrants(n=200, gamma=1.4, t_end=0.3, x0=0.5, y0=0.5, scheme=DEFAULT_SCHEME
         Where the four quadrants meet.
     %(fvm_numerics)s
     %(backend)s
+    %(fvm_update)s
     %(amr)s
     """
     n = _positive_int(n, "n", 4)
@@ -205,7 +207,7 @@ def quadrants(n=200, gamma=1.4, t_end=0.3, x0=0.5, y0=0.5, scheme=DEFAULT_SCHEME
     return _euler((n, n), 0.0, 1.0, ("gas",), init,
                   _amr(levels, refine, coarsen, adapt_every, buffer),
                   materials=IdealGas(gamma), boundary="transmissive", scheme=scheme, cfl=cfl,
-                  t_end=t_end, backend=backend, scene="quadrants")
+                  t_end=t_end, backend=backend, scene="quadrants", update=update)
 
 
 #: the three materials of ``interface``: (name, EOS, density) at p = 1e5 Pa
@@ -345,8 +347,8 @@ def shock_state(mach, rho=1.0, p=1.0, gamma=1.4):
 
 @scene("shock_bubble", method="fvm")
 def shock_bubble(ny=50, mach=1.22, bubble="helium", radius=0.25, t_end=0.6,
-                 scheme=DEFAULT_SCHEME, cfl=0.6, backend="c", levels=0, refine=0.8,
-                 coarsen=0.2, adapt_every=4, buffer=2):
+                 scheme=DEFAULT_SCHEME, cfl=0.6, backend="c", update="hancock", levels=0,
+                 refine=0.8, coarsen=0.2, adapt_every=4, buffer=2):
     """A Mach 1.22 shock in air hits a helium (or R22) bubble (Haas & Sturtevant 1987;
     Quirk & Karni 1996), half domain [0, 2] x [0, 0.5] with a symmetry wall at y = 0.
 
@@ -366,6 +368,7 @@ def shock_bubble(ny=50, mach=1.22, bubble="helium", radius=0.25, t_end=0.6,
         End time of the run.
     %(fvm_numerics)s
     %(backend)s
+    %(fvm_update)s
     %(amr)s
     """
     ny = _positive_int(ny, "ny", 4)
@@ -396,4 +399,4 @@ def shock_bubble(ny=50, mach=1.22, bubble="helium", radius=0.25, t_end=0.6,
                   boundary={"x-": "inflow", "x+": "transmissive", "y-": "reflecting",
                             "y+": "reflecting"},
                   inflow=inflow, scheme=scheme, cfl=cfl, t_end=t_end, backend=backend,
-                  scene="shock_bubble")
+                  scene="shock_bubble", update=update)
