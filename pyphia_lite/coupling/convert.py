@@ -70,6 +70,20 @@ A field the conversion needs and the source lacks, a material name not in the
 ``materials``, a zero-volume cell: each is an :class:`~pyphia_lite.errors.InputError`
 naming it.  :func:`convert_simulation` converts a whole Euler or SPH simulation into
 the other method (EOS, boundaries and clock carried over).
+
+**Lagrange elements -> particles (erosion).**  :func:`elements_to_particles` turns
+elements of a :class:`~pyphia_lite.methods.lagrange.Lagrange` mesh into one SPH particle
+each, at the element's centroid (the conversion of distorted elements into meshfree
+particles of Johnson, Stryk & Beissel 1996, *CMAME* 139, 347-373): the particle takes
+the element's mass :math:`m_e`, the momentum its nodes carry for it, :math:`\mathbf p_e
+= \frac{m_e}{d+1}\sum_a \mathbf v_a` (the lumped share of each vertex), its density,
+pressure, deviatoric stress and plastic strain, and the internal energy
+:math:`e_p = e_e + \big(\frac{m_e}{d+1}\sum_a \tfrac12|\mathbf v_a|^2 -
+\tfrac12 m_e|\mathbf v_p|^2\big)/m_e` (the kinetic energy the averaging removes,
+:math:`\ge 0`, stays as heat).  The vertices lose the share :math:`m_e/(d+1)` of their
+lumped mass (their velocities stay, so mesh + particles keep the momentum) and the
+element's corner forces; nodes left in no element go.  Mass, momentum and total energy
+are kept to round-off, and that is checked (an error names the quantity).
 """
 
 from dataclasses import dataclass, field
@@ -1212,3 +1226,114 @@ def _mesh_for(sph, per_cell):
     mesh = CellMesh.from_cells(cells.data)
     boundary = {f"{AXES[a]}{s}": kinds[a] for a in range(dim) for s in "-+"}
     return mesh, lower, upper, boundary
+
+
+# ---- Lagrange elements -> SPH particles (erosion) -------------------------------------
+def mesh_totals(mesh):
+    """Mass, momentum, kinetic, internal and total energy of a Lagrange member's own
+    records (elements' masses and energies, nodes' lumped masses and velocities)."""
+    nd, el = mesh.sets["nodes"].data, mesh.sets["elements"].data
+    out = _totals(_scalar(nd, "mass"), _vector(nd, "velocity"), np.zeros(len(nd)), None, None)
+    internal = float(np.dot(_scalar(el, "mass"), _scalar(el, "energy")))
+    out.update(mass=float(_scalar(el, "mass").sum()), internal=internal,
+               energy=out["kinetic"] + internal)
+    return out
+
+
+def _add_totals(a, b):
+    return {k: a[k] + b.get(k, 0.0) for k in a}
+
+
+def elements_to_particles(mesh, rows, particle_dtype, *, h, tol=1e-10):
+    r"""Erode the own elements ``rows`` of the Lagrange member ``mesh`` into SPH particles
+    (see the module: one particle per element at its centroid; mass, momentum and total
+    energy kept).
+
+    Parameters
+    ----------
+    mesh : pyphia_lite.methods.lagrange.Lagrange
+        Serial (a rank's halo of a mesh is topological: erosion under MPI is refused).
+    rows : array of int
+        Rows of ``mesh.sets["elements"].data`` to convert.
+    particle_dtype : numpy.dtype
+        The dtype of the receiving SPH particles (fields the element lacks stay zero:
+        the SPH member's next initialisation computes its rates).
+    h : float
+        Smoothing length of the new particles [m].
+    tol : float
+        Largest relative change of mass, momentum or energy accepted (else
+        :class:`~pyphia_lite.errors.InputError` naming the quantity).
+
+    Returns
+    -------
+    (records, ConversionReport)
+        The new particles (``particle_dtype``) and the totals of mesh before and of mesh
+        plus particles after, with the kinetic energy turned into heat.
+    """
+    rows = np.unique(np.asarray(rows, np.int64))
+    nodes, elements = mesh.sets["nodes"], mesh.sets["elements"]
+    if elements.n_alien or nodes.n_alien or mesh.decomposition is not None:
+        raise InputError("elements_to_particles: erosion runs serially (a rank's mesh halo "
+                         "is topological and static; converting elements would change it)")
+    nd, el = nodes.data, elements.data
+    dim = mesh.dim
+    before = mesh_totals(mesh)
+    out = np.zeros(len(rows), particle_dtype)
+    if not len(rows):
+        return out, ConversionReport("elements->particles", before, dict(before), 0.0,
+                                     {"elements in": 0, "particles out": 0})
+    order = np.argsort(nd["id"], kind="stable")
+    conn = order[np.searchsorted(nd["id"][order], el["vertices"][rows])]  # (n, d + 1)
+    X, V = _vector(nd, "coords"), _vector(nd, "velocity")
+    me = _scalar(el, "mass")[rows]
+    ids = el["id"][rows].tolist()
+    share = me / (dim + 1)
+    vp = V[conn].mean(axis=1)
+    kin_nodes = 0.5 * share * (V[conn] ** 2).sum(axis=(1, 2))
+    heat = kin_nodes - 0.5 * me * (vp ** 2).sum(axis=1)
+    # the vertices give up the element's share of their mass and its corner forces
+    mass = nd["mass"]["value"]
+    np.subtract.at(mass, conn.ravel(), np.repeat(share, dim + 1))
+    corner = el["corner_force"][rows].reshape(len(rows), dim + 1, dim)
+    for k, a in enumerate(AXES[:dim]):
+        np.subtract.at(nd["force"][a], conn.ravel(), corner[:, :, k].ravel())
+    for k, a in enumerate(AXES[:dim]):
+        out["coords"][a] = X[conn].mean(axis=1)[:, k]
+        out["velocity"][a] = vp[:, k]
+    out["mass"]["value"] = me
+    out["smoothing_length"]["value"] = h
+    for name in ("density", "pressure", "sound_speed"):
+        out[name]["value"] = _scalar(el, name)[rows]
+    out["energy"]["value"] = _scalar(el, "energy")[rows] + heat / me
+    names = particle_dtype.names
+    if "omega" in names:
+        out["omega"]["value"] = 1.0
+    if "stress_dev" in names:
+        for c in particle_dtype["stress_dev"].names:
+            if c in el.dtype["stress"].names:
+                out["stress_dev"][c] = el["stress"][c][rows]
+    if "plastic_strain" in names and "plastic_strain" in el.dtype.names:
+        out["plastic_strain"] = el["plastic_strain"][rows]
+    gone = np.zeros(len(el), bool)
+    gone[rows] = True
+    elements.remove(gone)
+    used = np.zeros(len(nd), bool)
+    left = elements.data["vertices"]
+    used[order[np.searchsorted(nd["id"][order], left.ravel())]] = True
+    orphans = int((~used).sum())
+    if orphans:
+        nodes.remove(~used)
+    mesh.elements_changed("elements", rates=False)
+    mesh.elements_changed("nodes", rates=False)
+    after = _add_totals(mesh_totals(mesh), particle_totals(out))
+    report = ConversionReport("elements->particles", before, after, float(heat.sum()),
+                              {"elements in": len(rows), "particles out": len(rows),
+                               "nodes removed": orphans})
+    errors = report.errors()
+    worst = max(errors, key=errors.get)
+    if errors[worst] > tol:
+        raise InputError(f"elements_to_particles: {worst} changed by {errors[worst]:.3g} "
+                         f"(relative, tolerance {tol:g}) converting elements "
+                         f"{ids[:8]}:\n{report}")
+    return out, report
+

@@ -59,6 +59,17 @@ the mesh in its own elements (``Lagrange.sample``): a particle inside an element
 counted (books ``particles_inside``, per step) and the first one is kept in
 ``LagrangeSPH.first_inside`` (step, particle id, position).
 
+*Erosion* (``erode=True``, serial).  Before every step the elements whose plastic strain
+passes ``erode_strain``, or that at the end of the step (the mesh's own drift with the
+coming forces, internal and coupling) would invert or have a shape quality below
+``erode_quality``, become SPH particles of the SPH member
+(:func:`~pyphia_lite.coupling.convert.elements_to_particles`: one per element, mass,
+momentum and total energy kept and checked; Johnson, Stryk & Beissel 1996), the band is
+rebuilt around the new surface and the forces are computed again, until no element fails.
+The new particles meet the mesh through the same pairs (contact).  Books:
+``eroded_elements``, ``eroded_mass``, ``eroded_heat`` (kinetic energy the averaging of the
+nodes' velocities turned into heat).
+
 Books (``totals()`` under ``<name>.``): the momentum handed to each side, the energy
 handed to each side (work at the start-of-step velocities and heat), the pairs and the
 particles found inside.
@@ -234,6 +245,25 @@ def boundary_band(points, cells, layers=3, planes=()):
     return band, faces[nearest]
 
 
+def simplex_quality(P):
+    r"""Signed volume and shape quality of simplices ``P`` ((n, d + 1, d) vertex
+    positions): triangles :math:`q = 4\sqrt3\,A/\sum_{edges} l^2`, tetrahedra
+    :math:`q = 6\sqrt2\,V/\bar l^3` with :math:`\bar l` the root mean square edge
+    (both 1 for the regular simplex, 0 for a flat one; negative when inverted)."""
+    d = P.shape[2]
+    E = P[:, 1:] - P[:, :1]
+    if d == 2:
+        vol = 0.5 * (E[:, 0, 0] * E[:, 1, 1] - E[:, 0, 1] * E[:, 1, 0])
+    else:
+        vol = np.linalg.det(E) / 6.0
+    pairs = [(i, j) for i in range(d + 1) for j in range(i + 1, d + 1)]
+    l2 = sum(((P[:, i] - P[:, j]) ** 2).sum(axis=1) for i, j in pairs)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = 4.0 * np.sqrt(3.0) * vol / l2 if d == 2 else \
+            6.0 * np.sqrt(2.0) * vol / (l2 / len(pairs)) ** 1.5
+    return vol, q
+
+
 class LagrangeSPH(Coupler):
     """Virtual SPH particles on a Lagrange mesh's boundary band, paired with SPH particles.
 
@@ -259,11 +289,23 @@ class LagrangeSPH(Coupler):
     kernel : str
         The SPH kernel.
     backend : {"c", "numpy"}
+    erode : bool
+        Convert failing elements into SPH particles of the SPH member instead of stopping
+        the run (:meth:`erosion_rows`, :func:`~pyphia_lite.coupling.convert.
+        elements_to_particles`).
+    erode_strain : float
+        Plastic strain above which an element is eroded [-].
+    erode_quality : float
+        Shape quality (1: equilateral, 0: flat; :func:`simplex_quality`) below which an
+        element at the end of the coming step is eroded [-]; one that would invert is.
+    layers : int
+        Rings of the boundary band, to rebuild it when elements were eroded.
     name : str
     """
 
     def __init__(self, mesh_member, sph_member, *, h, band, alpha=1.0, beta=2.0, bond=False,
                  mirrors=(), kernel="cubic", backend="c", check_inside=True, share="face",
+                 erode=False, erode_strain=2.0, erode_quality=0.1, layers=3,
                  name="lagrange_sph"):
         super().__init__()
         if not h > 0:
@@ -280,6 +322,12 @@ class LagrangeSPH(Coupler):
         if share not in ("face", "element"):
             raise InputError(f"LagrangeSPH: share must be 'face' or 'element', got {share!r}")
         self.share = share
+        self.erode, self.layers = bool(erode), int(layers)
+        self.erode_strain, self.erode_quality = float(erode_strain), float(erode_quality)
+        if self.erode and not (self.erode_strain > 0 and 0 <= self.erode_quality < 1):
+            raise InputError(f"LagrangeSPH: need erode_strain > 0 and 0 <= erode_quality < 1, "
+                             f"got {erode_strain!r}, {erode_quality!r}")
+        self.last_erosion = None
         self.first_inside = None
         self.last_pairs = None
 
@@ -384,12 +432,16 @@ class LagrangeSPH(Coupler):
             self.books.setdefault(f"momentum_{k}_to_particles", 0.0)
             self.books.setdefault(f"momentum_{k}_to_mesh", 0.0)
         for key in ("power_to_particles", "power_to_mesh", "pairs", "pairs_released",
-                    "particles_inside"):
+                    "particles_inside") + (("eroded_elements", "eroded_mass", "eroded_heat")
+                                           if self.erode else ()):
             self.books.setdefault(key, 0.0)
 
     def exchange(self, coupled, dt):
         """The pair forces of the coming step: forces and powers on the own SPH particles,
-        element forces (shared 1/(d+1) by the mesh) and powers on the held band elements."""
+        element forces (shared 1/(d+1) by the mesh) and powers on the held band elements.
+        With ``erode``: first the elements that would fail in the step (:meth:`erosion_rows`,
+        with these forces) become SPH particles, and the forces are computed again, until
+        none fails (at most ``ERODE_PASSES`` times)."""
         mesh, sph = self._mesh(coupled), coupled.members[self.sph_member]
         if coupled.reducer.size > 1:
             raise InputError(
@@ -399,27 +451,35 @@ class LagrangeSPH(Coupler):
                 "around the rank's own elements), not by distance; run it serially")
         dim = mesh.dim
         self._open_books(dim)
-        a, n_own, b, src, flip, rows, ia, ib = self.pairs(coupled)
-        force, du_a, du_b, released, drho, grad = pair_forces(
-            a, b, ia, ib, dim=dim, kernel=self.kernel, alpha=self.alpha, beta=self.beta,
-            bond=self.bond, backend=self.backend)
+        for _ in range(self.ERODE_PASSES if self.erode else 1):
+            f = self._forces(coupled)
+            if not self.erode:
+                break
+            bad = self.erosion_rows(mesh, dt, f["F_n"])
+            if not len(bad):
+                break
+            self._erode(coupled, bad)
+        else:
+            f = self._forces(coupled)
+        a, n_own, b, rows, ia, ib = (f[k] for k in ("a", "n_own", "b", "rows", "ia", "ib"))
+        force, du_a, du_b, released, drho, grad = f["pair"]
         self.last_pairs = (ia, ib)
-        on_b = -force
-        fl = flip[ib]
-        for axis in {int(x) for x in fl if x >= 0}:  # reactions on images: mirrored back
-            on_b[fl == axis, axis] *= -1.0
         sel = ia < n_own
         F_sph = np.stack([np.bincount(ia[sel], force[sel, k], minlength=n_own)
                           for k in range(dim)], axis=1) if n_own else np.zeros((0, dim))
         P_sph = np.bincount(ia[sel], a["m"][ia[sel]] * du_a[sel], minlength=n_own)
         el, nd = mesh.sets["elements"], mesh.sets["nodes"]
-        held, held_nodes = el.n_own + el.n_alien, nd.n_own + nd.n_alien
-        target = src[ib]  # the band row of each pair's virtual partner
-        F_n, P_el = self.nodal_forces(on_b, target, held_nodes, dim), np.zeros(held)
-        P_el[:] = np.bincount(rows[target], b["m"][ib] * du_b, minlength=held)
+        held = el.n_own + el.n_alien
+        F_n, P_el = f["F_n"], np.zeros(held)
+        P_el[:] = np.bincount(rows[f["target"]], b["m"][ib] * du_b, minlength=held)
         sph.add_external("particles", "force", F_sph)
         sph.add_external("particles", "power", P_sph)
-        self._kinematics(sph, ia[sel], drho[sel], grad[sel], n_own)
+        if not self.bond:  # contact: a released pair (the bodies part) is no support
+            held_pair = released[sel] == 0
+            self._kinematics(sph, ia[sel][held_pair], drho[sel][held_pair],
+                             grad[sel][held_pair], n_own)
+        else:
+            self._kinematics(sph, ia[sel], drho[sel], grad[sel], n_own)
         mesh.add_external("nodes", "force", F_n)
         mesh.add_external("elements", "power", P_el)
         n_el, n_nd = el.n_own, nd.n_own
@@ -431,6 +491,76 @@ class LagrangeSPH(Coupler):
         self.book("pairs", int(sel.sum()))
         self.book("pairs_released", int(released[sel].sum()))
         self._near = np.unique(ia[sel])
+
+    #: the most erosion passes of one step (each: forces, failing elements, conversion)
+    ERODE_PASSES = 6
+
+    def _forces(self, coupled):
+        """The pairs of the present state and their forces; the node forces ``F_n`` of
+        the mesh."""
+        mesh = self._mesh(coupled)
+        dim = mesh.dim
+        a, n_own, b, src, flip, rows, ia, ib = self.pairs(coupled)
+        pair = pair_forces(a, b, ia, ib, dim=dim, kernel=self.kernel, alpha=self.alpha,
+                           beta=self.beta, bond=self.bond, backend=self.backend)
+        on_b = -pair[0]
+        fl = flip[ib]
+        for axis in {int(x) for x in fl if x >= 0}:  # reactions on images: mirrored back
+            on_b[fl == axis, axis] *= -1.0
+        nd = mesh.sets["nodes"]
+        target = src[ib]  # the band row of each pair's virtual partner
+        F_n = self.nodal_forces(on_b, target, nd.n_own + nd.n_alien, dim)
+        return dict(a=a, n_own=n_own, b=b, rows=rows, ia=ia, ib=ib, pair=pair,
+                    target=target, F_n=F_n)
+
+    def erosion_rows(self, mesh, dt, F_ext):
+        r"""The own elements to erode before a step of ``dt``: plastic strain above
+        ``erode_strain`` now, or at the end of the step a volume :math:`\le 0` (it would
+        invert) or a shape quality (:func:`simplex_quality`) below ``erode_quality``.  The
+        end-of-step positions are those of the mesh's own drift, :math:`\mathbf x +
+        \Delta t\,(\mathbf v + \tfrac{\Delta t}{2}(\mathbf f + \mathbf F_{ext})/m)`
+        (nodes' internal forces ``f`` and the coupling's ``F_ext``), so the prediction is
+        the step's own unless a boundary condition moves a node."""
+        nd, el = mesh.sets["nodes"].with_aliens, mesh.sets["elements"].data
+        if not len(el):
+            return np.zeros(0, np.int64)
+        X, V, f = (_columns(nd, k) for k in ("coords", "velocity", "force"))
+        m = nd["mass"]["value"][:, None]
+        Xp = X + dt * (V + 0.5 * dt * (f + F_ext) / m)
+        ids = nd["id"]
+        order = np.argsort(ids, kind="stable")
+        conn = order[np.searchsorted(ids[order], el["vertices"])]
+        vol, q = simplex_quality(Xp[conn])
+        bad = (vol <= 0.0) | (q < self.erode_quality) | ~np.isfinite(q)
+        if "plastic_strain" in el.dtype.names:
+            bad |= el["plastic_strain"]["value"] > self.erode_strain
+        return np.flatnonzero(bad)
+
+    def _erode(self, coupled, rows):
+        """Elements ``rows`` become particles of the SPH member; the band is rebuilt."""
+        from pyphia_lite.coupling.convert import elements_to_particles
+
+        mesh, sph = self._mesh(coupled), coupled.members[self.sph_member]
+        storage = sph.sets["particles"]
+        new, report = elements_to_particles(mesh, rows, storage.dtype, h=self.h)
+        storage.append(new)
+        sph.elements_changed("particles", rates=True)
+        self.book("eroded_elements", len(rows))
+        self.book("eroded_mass", float(new["mass"]["value"].sum()))
+        self.book("eroded_heat", report.kinetic_to_internal)
+        self.last_erosion = report
+        nd, el = mesh.sets["nodes"].data, mesh.sets["elements"].data
+        if len(el):
+            ids = nd["id"]
+            order = np.argsort(ids, kind="stable")
+            cells = order[np.searchsorted(ids[order], el["vertices"])]
+            band, faces = boundary_band(_columns(nd, "coords"), cells, self.layers,
+                                        planes=self.mirrors)
+            o = np.argsort(el["id"][band], kind="stable")
+            self.band, self.band_faces = el["id"][band][o], ids[faces][o]
+        else:
+            self.band = np.zeros(0, np.int64)
+            self.band_faces = np.zeros((0, mesh.dim), np.int64)
 
     def nodal_forces(self, on_virtual, target, n_nodes, dim):
         r"""The external node forces of the mesh from the forces ``on_virtual`` of the
@@ -504,5 +634,5 @@ class LagrangeSPH(Coupler):
                                  x[i].tolist())
 
 
-__all__ = ["LagrangeSPH", "PAIR_DTYPE", "boundary_band", "boundary_faces", "pair_forces",
-           "pair_forces_numpy", "pair_records"]
+__all__ = ["LagrangeSPH", "PAIR_DTYPE", "boundary_band", "boundary_faces",
+           "pair_forces", "pair_forces_numpy", "pair_records", "simplex_quality"]

@@ -295,9 +295,10 @@ def _coupled_class():
 
 
 @scene("ball_plate", units="SI")
-def ball_plate(plate="solid", dim=2, speed=2000.0, diameter=9.53e-3, thickness=2.2e-3,
+def ball_plate(plate="solid", dim=2, speed=6700.0, diameter=9.53e-3, thickness=2.2e-3,
                width=None, rings=12, dx=None, gap=None, model="shock", yield_stress=0.3e9,
-               alpha=1.0, t_end=4.0e-6, cfl=0.3, sph_cfl=0.3, all_sph=False, backend="c"):
+               alpha=1.0, t_end=4.0e-6, cfl=0.3, sph_cfl=0.3, all_sph=False, erode=True,
+               erode_strain=2.0, erode_quality=0.1, backend="c"):
     """An aluminium ball (Lagrange mesh) hits an aluminium plate (SPH) at normal incidence.
 
     After the debris-cloud experiments of Piekutowski (1993, *Int. J. Impact Eng.* 14,
@@ -309,12 +310,13 @@ def ball_plate(plate="solid", dim=2, speed=2000.0, diameter=9.53e-3, thickness=2
     ``dim=2`` is plane strain -- a rod across a plate, not a sphere: the SPH of this
     package has no axisymmetric form.  ``all_sph=1``: the ball as SPH particles too.
 
-    The experiment's speed, ``speed=6700``, is not the default: at it the coupled run stops
-    at t = 0.8 us (measured at the default resolution: plate particles enter the ball's
-    mesh, 6203 particle-steps found inside, and the SPH time step collapses), and at 4
-    km/s at 1.2 us; at 2 km/s it runs through (72 particle-steps inside, reported by the
-    coupler's books).  The all-SPH run (``all_sph=1``) runs at 6.7 km/s.
-    ``--plot``: the mesh and the particles in one picture.
+    The default is the experiment's speed, 6.7 km/s, with erosion (``erode=1``): an
+    element of the ball whose plastic strain passes ``erode_strain``, or that would invert
+    or flatten below ``erode_quality`` in the coming step, becomes an SPH particle of the
+    plate's set (mass, momentum and energy kept; the count is the coupler's book
+    ``lagrange_sph.eroded_elements``), and the run goes on.  Without erosion
+    (``erode=0``) the mesh inverts at 6.7 km/s (``ElementInversionError`` at t = 0.78 us at
+    the default resolution).  ``--plot``: the mesh and the particles in one picture.
 
     Parameters
     ----------
@@ -350,6 +352,12 @@ def ball_plate(plate="solid", dim=2, speed=2000.0, diameter=9.53e-3, thickness=2
         Courant number of the particles.
     all_sph : bool [-]
         The ball as SPH particles too (the all-SPH run to compare with).
+    erode : bool [-]
+        Convert failing elements of the ball into SPH particles instead of stopping.
+    erode_strain : float [-]
+        Plastic strain at which an element is eroded.
+    erode_quality : float [-]
+        Shape quality (1 equilateral, 0 flat) below which an element is eroded.
     %(backend)s
     """
     from pyphia_lite.coupling.coupled import Coupled
@@ -365,7 +373,8 @@ def ball_plate(plate="solid", dim=2, speed=2000.0, diameter=9.53e-3, thickness=2
     params = dict(plate=plate, dim=dim, speed=speed, diameter=diameter, thickness=thickness,
                   width=width, rings=rings, dx=dx, gap=gap, model=model,
                   yield_stress=yield_stress, alpha=alpha, t_end=t_end, cfl=cfl,
-                  sph_cfl=sph_cfl, all_sph=all_sph, backend=backend)
+                  sph_cfl=sph_cfl, all_sph=all_sph, erode=erode, erode_strain=erode_strain,
+                  erode_quality=erode_quality, backend=backend)
     liquid = plate == "liquid"
     ball_eos, plate_eos, G_plate, G, ball_str, plate_str, rho = _materials(
         model, yield_stress, liquid)
@@ -417,7 +426,8 @@ def ball_plate(plate="solid", dim=2, speed=2000.0, diameter=9.53e-3, thickness=2
         sph.plot_field = "|velocity|"
         coupler = LagrangeSPH("ball", "plate", h=sp.eta * dx,
                               band=boundary_band(mesh.points, mesh.cells, 3), alpha=alpha,
-                              beta=2.0, bond=False, backend=backend)
+                              beta=2.0, bond=False, backend=backend, erode=bool(erode),
+                              erode_strain=erode_strain, erode_quality=erode_quality)
         sim = BallPlate({"ball": fem, "plate": sph}, [coupler], scene="ball_plate",
                         parameters=params, t_end=t_end)
     for member in sim.members.values():

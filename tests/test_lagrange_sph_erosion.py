@@ -1,0 +1,121 @@
+"""Erosion of the Lagrange mesh into SPH particles (issue 17, ``--set erode=1``):
+``convert.elements_to_particles`` keeps mass, momentum and total energy to round-off, an
+element that would invert is converted instead of stopping the run, and ``ball_plate``
+at the experiment's 6.7 km/s runs on with the count of eroded elements in the books."""
+
+import numpy as np
+import pytest
+
+from pyphia_lite.coupling.convert import elements_to_particles, mesh_totals, particle_totals
+from pyphia_lite.coupling.lagrange_sph import simplex_quality
+from pyphia_lite.methods.lagrange import ElementInversionError
+
+
+def _ball(**kw):
+    from pyphia_lite.scenes.lagrange_sph_scenes import ball_plate
+
+    args = dict(model="elastic", speed=1.0, diameter=0.01, thickness=0.004, width=0.02,
+                rings=4, t_end=1e-6)
+    args.update(kw)
+    return ball_plate(**args)
+
+
+def test_simplex_quality_regular_flat_inverted():
+    tri = np.array([[[0, 0], [1, 0], [0.5, np.sqrt(3) / 2]]], float)
+    vol, q = simplex_quality(tri)
+    assert np.isclose(vol[0], np.sqrt(3) / 4) and np.isclose(q[0], 1.0)
+    flat = np.array([[[0, 0], [1, 0], [2, 0]]], float)
+    assert simplex_quality(flat)[1][0] == 0.0
+    assert simplex_quality(tri[:, ::-1])[1][0] < 0.0
+    tet = np.array([[[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]], float)
+    vol, q = simplex_quality(tet)
+    assert np.isclose(abs(q[0]), 1.0) and np.isclose(abs(vol[0]), 8.0 / 3.0)
+
+
+def test_elements_to_particles_keeps_mass_momentum_energy():
+    """Random nodal velocities and energies: the eroded elements' particles and the mesh
+    left hold the mass, momentum and total energy of the mesh before to round-off; the
+    particle moves with its vertices' mean velocity, the heat is >= 0, nodes left in no
+    element go and no node keeps a zero mass."""
+    sim = _ball()
+    mesh, sph = sim.members["ball"], sim.members["plate"]
+    rng = np.random.default_rng(3)
+    nd, el = mesh.nodes.data, mesh.elements.data
+    for a in "xy":
+        nd["velocity"][a] = rng.normal(0.0, 100.0, len(nd))
+    el["energy"]["value"] = rng.uniform(0.0, 1e5, len(el))
+    before = mesh_totals(mesh)
+    x = np.stack([nd["coords"][a] for a in "xy"], 1)
+    r_el = np.sqrt((x[:, 0] ** 2)[el["vertices"]].max(axis=1))
+    rows = np.flatnonzero(r_el >= np.sort(r_el)[-6])[:6]  # rim elements: orphans appear
+    v_mean = np.stack([nd["velocity"][a][el["vertices"][rows]].mean(axis=1) for a in "xy"], 1)
+    n_nodes, n_elements = len(nd), len(el)
+    new, report = elements_to_particles(mesh, rows, sph.sets["particles"].dtype, h=1e-3)
+    assert len(new) == len(rows) and report.counts["elements in"] == len(rows)
+    assert np.allclose(np.stack([new["velocity"][a] for a in "xy"], 1), v_mean, rtol=1e-14)
+    after = mesh_totals(mesh)
+    part = particle_totals(new)
+    for k in ("mass", "momentum_x", "momentum_y", "energy"):
+        scale = abs(before[k]) if k in ("mass", "energy") else \
+            np.sqrt(2 * before["mass"] * before["energy"])
+        assert abs(after[k] + part[k] - before[k]) <= 1e-12 * scale, k
+    assert report.kinetic_to_internal >= 0.0 and report.max_error <= 1e-12
+    assert len(mesh.nodes.data) == n_nodes - report.counts["nodes removed"]
+    assert (mesh.nodes.data["mass"]["value"] > 0).all()
+    assert len(mesh.elements.data) == n_elements - len(rows)
+
+
+def _invert_top_node(sim):
+    nd = sim.members["ball"].nodes.data
+    top = int(np.argmax(nd["coords"]["y"]))
+    nd["velocity"]["y"][top] = -3.0e6  # through the opposite edge within one step
+    return top
+
+
+def test_element_that_would_invert_is_eroded_not_fatal():
+    """A node driven through its element's opposite edge: without erosion the step stops
+    with ElementInversionError; with ``erode=1`` the elements that would invert become SPH
+    particles, the run goes on, no element left is inverted, and mass and momentum of
+    mesh + particles are kept to round-off."""
+    sim = _ball(erode=False)
+    _invert_top_node(sim)
+    with pytest.raises(ElementInversionError):
+        sim.run(max_steps=3)
+    sim = _ball(erode=True)
+    _invert_top_node(sim)
+    t0 = sim.totals()
+    sim.run(max_steps=3)
+    t1 = sim.totals()
+    c = sim.couplers[0]
+    assert t1["lagrange_sph.eroded_elements"] >= 1
+    assert c.last_erosion is not None and c.last_erosion.max_error < 1e-12
+    p0 = np.sqrt(2 * t0["mass"] * t0["energy"])
+    for k in ("momentum_x", "momentum_y"):
+        assert abs(t1[k] - t0[k]) <= 1e-10 * p0
+    assert abs(t1["mass"] / t0["mass"] - 1) < 1e-13
+    mesh = sim.members["ball"]
+    nd, el = mesh.nodes.data, mesh.elements.data
+    order = np.argsort(nd["id"])
+    conn = order[np.searchsorted(nd["id"][order], el["vertices"])]
+    x = np.stack([nd["coords"][a] for a in "xy"], 1)
+    assert (simplex_quality(x[conn])[0] > 0).all()
+
+
+def test_ball_plate_at_experiment_speed_erodes_and_runs_on():
+    """``ball_plate`` at 6.7 km/s (shock EOS, von Mises; coarse): elements are eroded,
+    the run reaches its end, mass and momentum are kept to round-off and the total energy
+    within 1 % (the coupling's work: order of the time integration)."""
+    from pyphia_lite.scenes.lagrange_sph_scenes import ball_plate
+
+    sim = ball_plate(speed=6700.0, rings=6, t_end=1.2e-6)
+    t0 = sim.totals()
+    sim.run()
+    t1 = sim.totals()
+    assert sim.time == pytest.approx(1.2e-6)
+    assert t1["lagrange_sph.eroded_elements"] > 0
+    assert t1["lagrange_sph.eroded_mass"] > 0
+    p0 = abs(t0["momentum_y"])
+    assert abs(t1["momentum_y"] - t0["momentum_y"]) <= 1e-10 * p0
+    assert abs(t1["momentum_x"]) <= 1e-10 * p0
+    assert abs(t1["mass"] / t0["mass"] - 1) < 1e-13
+    assert abs(t1["energy"] / t0["energy"] - 1) < 0.01
