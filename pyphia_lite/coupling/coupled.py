@@ -68,6 +68,26 @@ def follow_clock(member, clock):
         setattr(member, name, getattr(clock, name))
 
 
+def gather_columns(reducer, columns):
+    """Every rank's rows of ``columns`` (float arrays, one row per element of this rank),
+    in rank order, on every rank: sums over the ranks of zero-padded slots, so the values
+    are exact (integers below 2**53 too).  Serially the columns themselves."""
+    n = len(columns[0])
+    if reducer.size == 1:
+        return [np.asarray(c, float) for c in columns]
+    counts = np.asarray(reducer.sum(np.eye(reducer.size)[reducer.rank] * n)).astype(int)
+    start, total = int(counts[:reducer.rank].sum()), int(counts.sum())
+    out = []
+    for c in columns:
+        c = np.asarray(c, float)
+        c = c[:, None] if c.ndim == 1 else c.reshape(len(c), int(np.prod(c.shape[1:])))
+        buf = np.zeros((total, c.shape[1]))
+        buf[start:start + n] = c
+        out.append(np.asarray(reducer.sum(buf.ravel())).reshape(total, c.shape[1])
+                   if total else buf)
+    return [o[:, 0] if o.shape[1] == 1 else o for o in out]
+
+
 class MemberDivergence(DivergenceError):
     """A :class:`~pyphia_lite.errors.DivergenceError` of one member of a coupled run:
     the member's error, its message prefixed by ``member 'NAME' (METHOD)``."""
@@ -469,4 +489,4 @@ class Coupled(Simulation):
         return ax.figure
 
 
-__all__ = ["CLOCK", "Coupled", "Coupler", "MemberDivergence", "follow_clock"]
+__all__ = ["CLOCK", "Coupled", "Coupler", "MemberDivergence", "follow_clock", "gather_columns"]

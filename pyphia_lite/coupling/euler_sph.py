@@ -81,7 +81,7 @@ interface cannot close a material boundary); a ptm or mtp state that is not admi
 
 import numpy as np
 
-from pyphia_lite.coupling.coupled import Coupler
+from pyphia_lite.coupling.coupled import Coupler, gather_columns
 from pyphia_lite.data.types import AXES
 from pyphia_lite.errors import InputError
 from pyphia_lite.methods.kernels_sph import SUPPORT
@@ -209,23 +209,9 @@ class EulerSPH(Coupler):
         return np.where(has, holder[rows] == red.rank, by_cell)
 
     def _gather(self, columns):
-        """Every rank's rows of ``columns`` (float arrays of this rank's rows), in rank
-        order, on every rank (sums of zero-padded slots: the values are exact)."""
-        red = self._red
-        n = len(columns[0])
-        if red.size == 1:
-            return [np.asarray(c, float) for c in columns]
-        counts = np.asarray(red.sum(np.eye(red.size)[red.rank] * n)).astype(int)
-        start, total = int(counts[:red.rank].sum()), int(counts.sum())
-        out = []
-        for c in columns:
-            c = np.asarray(c, float)
-            c = c[:, None] if c.ndim == 1 else c
-            buf = np.zeros((total, c.shape[1]))
-            buf[start:start + n] = c
-            out.append(np.asarray(red.sum(buf.ravel())).reshape(total, c.shape[1])
-                       if total else buf)
-        return [o[:, 0] if o.shape[1] == 1 else o for o in out]
+        """Every rank's rows of ``columns``, in rank order, on every rank
+        (:func:`~pyphia_lite.coupling.coupled.gather_columns`)."""
+        return gather_columns(self._red, columns)
 
     def _start(self, coupled):
         mesh, sph = self._members(coupled)

@@ -70,6 +70,17 @@ The new particles meet the mesh through the same pairs (contact).  Books:
 ``eroded_elements``, ``eroded_mass``, ``eroded_heat`` (kinetic energy the averaging of the
 nodes' velocities turned into heat).
 
+*MPI.*  The mesh and the particles are decomposed by the same generators (the coupled
+run's one decomposition).  Every step each rank gathers the virtual particles of the
+whole band (each band element from its owner, positions and velocities from the band's
+nodes, gathered from theirs) and the SPH particles within reach of them, both in id
+order, computes every pair, and keeps the forces on its own particles and on the nodes
+and elements it holds (the mesh moves its aliens too): the sums of the serial run
+(``tests/test_lagrange_sph_mpi.py``: ``bar_interface`` on 1-4 ranks within 1e-10).  The
+cost grows with the band, not with the run: fine for a contact surface.  Under MPI
+``particles_inside`` counts the particles inside the rank's own elements; erosion is
+serial only.
+
 Books (``totals()`` under ``<name>.``): the momentum handed to each side, the energy
 handed to each side (work at the start-of-step velocities and heat), the pairs and the
 particles found inside.
@@ -243,6 +254,17 @@ def boundary_band(points, cells, layers=3, planes=()):
     centre = points[cells[band]].mean(axis=1)
     _, nearest = cKDTree(points[faces].mean(axis=1)).query(centre)
     return band, faces[nearest]
+
+
+def _rows_of(ids, wanted):
+    """The rows of ``wanted`` ids among ``ids`` (any shape), -1 where absent."""
+    ids = np.asarray(ids)
+    wanted = np.asarray(wanted, np.int64)
+    if not len(ids):
+        return np.full(wanted.shape, -1, np.int64)
+    order = np.argsort(ids, kind="stable")
+    pos = np.clip(np.searchsorted(ids[order], wanted), 0, len(ids) - 1)
+    return np.where(ids[order][pos] == wanted, order[pos], -1)
 
 
 def simplex_quality(P):
@@ -443,12 +465,9 @@ class LagrangeSPH(Coupler):
         with these forces) become SPH particles, and the forces are computed again, until
         none fails (at most ``ERODE_PASSES`` times)."""
         mesh, sph = self._mesh(coupled), coupled.members[self.sph_member]
-        if coupled.reducer.size > 1:
-            raise InputError(
-                "LagrangeSPH does not run under MPI yet: a rank must hold every band element "
-                "within 2h of its particles and every particle within 2h of the band "
-                "elements that load its nodes, and the mesh's halo is topological (rings "
-                "around the rank's own elements), not by distance; run it serially")
+        if self.erode and coupled.decomposition is not None:
+            raise InputError("LagrangeSPH(erode=True) runs serially: under MPI the mesh's "
+                             "halo is topological and static, and erosion changes the mesh")
         dim = mesh.dim
         self._open_books(dim)
         for _ in range(self.ERODE_PASSES if self.erode else 1):
@@ -461,25 +480,26 @@ class LagrangeSPH(Coupler):
             self._erode(coupled, bad)
         else:
             f = self._forces(coupled)
-        a, n_own, b, rows, ia, ib = (f[k] for k in ("a", "n_own", "b", "rows", "ia", "ib"))
+        a, n_own, b, ia, ib = (f[k] for k in ("a", "n_own", "b", "ia", "ib"))
         force, du_a, du_b, released, drho, grad = f["pair"]
         self.last_pairs = (ia, ib)
-        sel = ia < n_own
-        F_sph = np.stack([np.bincount(ia[sel], force[sel, k], minlength=n_own)
+        prow, erow = f["prow"], f["erow"]  # own particle row, held element row (-1: none)
+        sel = prow >= 0
+        own = prow[sel]
+        F_sph = np.stack([np.bincount(own, force[sel, k], minlength=n_own)
                           for k in range(dim)], axis=1) if n_own else np.zeros((0, dim))
-        P_sph = np.bincount(ia[sel], a["m"][ia[sel]] * du_a[sel], minlength=n_own)
+        P_sph = np.bincount(own, a["m"][ia[sel]] * du_a[sel], minlength=n_own)
         el, nd = mesh.sets["elements"], mesh.sets["nodes"]
         held = el.n_own + el.n_alien
         F_n, P_el = f["F_n"], np.zeros(held)
-        P_el[:] = np.bincount(rows[f["target"]], b["m"][ib] * du_b, minlength=held)
+        on = erow >= 0
+        P_el[:] = np.bincount(erow[on], b["m"][ib[on]] * du_b[on], minlength=held)
         sph.add_external("particles", "force", F_sph)
         sph.add_external("particles", "power", P_sph)
-        if not self.bond:  # contact: a released pair (the bodies part) is no support
-            held_pair = released[sel] == 0
-            self._kinematics(sph, ia[sel][held_pair], drho[sel][held_pair],
-                             grad[sel][held_pair], n_own)
-        else:
-            self._kinematics(sph, ia[sel], drho[sel], grad[sel], n_own)
+        # contact: a released pair (the bodies part) is no support of the particle's
+        # density and velocity gradient
+        kin = sel & (released == 0) if not self.bond else sel
+        self._kinematics(sph, prow[kin], drho[kin], grad[kin], n_own)
         mesh.add_external("nodes", "force", F_n)
         mesh.add_external("elements", "power", P_el)
         n_el, n_nd = el.n_own, nd.n_own
@@ -490,7 +510,7 @@ class LagrangeSPH(Coupler):
         self.book("power_to_mesh", dt * P_el[:n_el].sum())
         self.book("pairs", int(sel.sum()))
         self.book("pairs_released", int(released[sel].sum()))
-        self._near = np.unique(ia[sel])
+        self._near = np.unique(own)
 
     #: the most erosion passes of one step (each: forces, failing elements, conversion)
     ERODE_PASSES = 6
@@ -498,20 +518,130 @@ class LagrangeSPH(Coupler):
     def _forces(self, coupled):
         """The pairs of the present state and their forces; the node forces ``F_n`` of
         the mesh."""
+        if coupled.decomposition is not None:
+            return self._forces_parallel(coupled)
         mesh = self._mesh(coupled)
         dim = mesh.dim
         a, n_own, b, src, flip, rows, ia, ib = self.pairs(coupled)
         pair = pair_forces(a, b, ia, ib, dim=dim, kernel=self.kernel, alpha=self.alpha,
                            beta=self.beta, bond=self.bond, backend=self.backend)
-        on_b = -pair[0]
-        fl = flip[ib]
-        for axis in {int(x) for x in fl if x >= 0}:  # reactions on images: mirrored back
-            on_b[fl == axis, axis] *= -1.0
+        on_b = self._reactions(pair[0], flip[ib])
         nd = mesh.sets["nodes"]
         target = src[ib]  # the band row of each pair's virtual partner
         F_n = self.nodal_forces(on_b, target, nd.n_own + nd.n_alien, dim)
-        return dict(a=a, n_own=n_own, b=b, rows=rows, ia=ia, ib=ib, pair=pair,
-                    target=target, F_n=F_n)
+        return dict(a=a, n_own=n_own, b=b, ia=ia, ib=ib, pair=pair, F_n=F_n,
+                    prow=np.where(ia < n_own, ia, -1), erow=rows[target])
+
+    @staticmethod
+    def _reactions(force, fl):
+        """The forces on the virtual partners, those on mirror images mirrored back."""
+        on_b = -force
+        for axis in {int(x) for x in fl if x >= 0}:
+            on_b[fl == axis, axis] *= -1.0
+        return on_b
+
+    #: the float columns of a :data:`PAIR_DTYPE` record, gathered over the ranks
+    _PAIR_COLUMNS = ("x", "v", "m", "rho", "h", "p", "c", "s", "omega")
+
+    def _gather_records(self, red, rec, ids):
+        """Every rank's ``rec`` (:data:`PAIR_DTYPE`) and ``ids`` on every rank, sorted by
+        id (the order of a serial run's records: the pair sums come out in one order
+        whatever the decomposition)."""
+        from pyphia_lite.coupling.coupled import gather_columns
+
+        cols = gather_columns(red, [rec[k] for k in self._PAIR_COLUMNS] + [ids])
+        out = pair_records(len(cols[-1]))
+        for k, c in zip(self._PAIR_COLUMNS, cols):
+            out[k] = c.reshape(out[k].shape)
+        gid = np.rint(cols[-1]).astype(np.int64)
+        order = np.argsort(gid, kind="stable")
+        return out[order], gid[order]
+
+    def _forces_parallel(self, coupled):
+        r"""The pairs under MPI: every rank gathers the virtual particles of the whole band
+        (each band element from the rank that owns it, its position and velocity from the
+        band's nodes gathered from their owners) and the SPH particles within reach of
+        them (from their owners), both in id order, and computes every pair; it keeps the
+        forces on its own particles, on the nodes and elements it holds (own and aliens:
+        the mesh moves every node it holds) -- the sums of a serial run, in the same
+        order, so the run equals the serial one to round-off."""
+        from pyphia_lite.coupling.coupled import gather_columns
+        from pyphia_lite.neighbors import cross_list
+
+        red = coupled.reducer
+        mesh, sph = self._mesh(coupled), coupled.members[self.sph_member]
+        dim = mesh.dim
+        nodes, el = mesh.sets["nodes"], mesh.sets["elements"]
+        own_el = el.data
+        mine = np.flatnonzero(np.isin(own_el["id"], self.band))
+        e = own_el[mine]
+        rec = pair_records(len(e))
+        rec["m"] = e["mass"]["value"]
+        rec["rho"] = e["density"]["value"]
+        rec["h"] = self.h
+        rec["p"] = e["pressure"]["value"]
+        G = float(getattr(mesh, "shear_modulus", 0.0))
+        rec["c"] = np.sqrt(e["sound_speed"]["value"] ** 2 + 4.0 * G / (3.0 * rec["rho"]))
+        _fill_stress(rec, e, "stress")
+        cols = gather_columns(red, [e["vertices"].astype(float)])
+        vert_all = np.rint(cols[0]).reshape(-1, dim + 1).astype(np.int64)
+        b0, eid = self._gather_records(red, rec, e["id"])
+        vert = vert_all[np.argsort(gather_columns(red, [e["id"].astype(float)])[0],
+                                   kind="stable")]
+        face = self.band_faces[np.searchsorted(self.band, eid)]
+        # the band's nodes, from their owners
+        need = np.union1d(vert.ravel(), face.ravel())
+        nd = nodes.data
+        pick = np.isin(nd["id"], need)
+        nid, X, V = gather_columns(red, [nd["id"][pick].astype(float),
+                                         _columns(nd[pick], "coords"),
+                                         _columns(nd[pick], "velocity")])
+        nid = np.rint(nid).astype(np.int64)
+        X, V = X.reshape(len(nid), dim), V.reshape(len(nid), dim)
+        o = np.argsort(nid, kind="stable")
+        nid, X, V = nid[o], X[o], V[o]
+        at = lambda ids: np.searchsorted(nid, ids)  # noqa: E731
+        b0["x"][:, :dim] = X[at(vert)].mean(axis=1)
+        b0["v"][:, :dim] = (V[at(face)] if self.share == "face" else V[at(vert)]).mean(axis=1)
+        b, src, flip = self._mirrored(b0, dim)
+        # the SPH particles within reach of the band, from their owners
+        n_own, a_own = self.particles(coupled)
+        a_own = a_own[:n_own]
+        pid_own = sph.sets["particles"].data["id"][:n_own]
+        if len(a_own) and len(b):
+            nl = cross_list(np.ascontiguousarray(a_own["x"][:, :dim]),
+                            2.0 * np.maximum(a_own["h"], self.h),
+                            np.ascontiguousarray(b["x"][:, :dim]), rule="gather")
+            near = np.unique(nl.pairs()[0])
+        else:
+            near = np.zeros(0, np.int64)
+        a, pid = self._gather_records(red, a_own[near], pid_own[near])
+        if len(a) and len(b):
+            nl = cross_list(np.ascontiguousarray(a["x"][:, :dim]),
+                            2.0 * np.maximum(a["h"], self.h),
+                            np.ascontiguousarray(b["x"][:, :dim]), rule="gather")
+            ia, ib = (x.astype(np.int64) for x in nl.pairs())
+        else:
+            ia = ib = np.zeros(0, np.int64)
+        pair = pair_forces(a, b, ia, ib, dim=dim, kernel=self.kernel, alpha=self.alpha,
+                           beta=self.beta, bond=self.bond, backend=self.backend)
+        on_b = self._reactions(pair[0], flip[ib])
+        target = src[ib]
+        # the rows here of each pair's particle (own) and element and corner nodes (held)
+        prow = _rows_of(pid_own, pid[ia])
+        erow = _rows_of(el.with_aliens["id"], eid[target])
+        corners = (face if self.share == "face" else vert)[target]
+        crow = _rows_of(nodes.with_aliens["id"], corners)
+        n_held = nodes.n_own + nodes.n_alien
+        F_n = np.zeros((n_held, dim))
+        k_nodes = corners.shape[1] if corners.ndim == 2 else dim
+        for c in range(k_nodes):
+            ok = crow[:, c] >= 0
+            for k in range(dim):
+                F_n[:, k] += np.bincount(crow[ok, c], on_b[ok, k] / k_nodes,
+                                         minlength=n_held)
+        return dict(a=a, n_own=n_own, b=b, ia=ia, ib=ib, pair=pair, F_n=F_n, prow=prow,
+                    erow=erow)
 
     def erosion_rows(self, mesh, dt, F_ext):
         r"""The own elements to erode before a step of ``dt``: plastic strain above
