@@ -379,7 +379,12 @@ class LagrangeSPH(Coupler):
         rec = pair_records(len(rows))
         rec["x"][:, :dim] = X[conn].mean(axis=1)
         rec["v"][:, :dim] = (V[face_rows] if self.share == "face" else V[conn]).mean(axis=1)
-        e = el[rows]
+        self._element_state(rec, el[rows], mesh)
+        return rows, rec
+
+    def _element_state(self, rec, e, mesh):
+        r"""Mass, density, h, pressure, sound speed :math:`\sqrt{c^2 + 4G/(3\rho)}` and
+        deviatoric stress of the virtual particles ``rec`` from their elements ``e``."""
         rec["m"] = e["mass"]["value"]
         rec["rho"] = e["density"]["value"]
         rec["h"] = self.h
@@ -387,7 +392,6 @@ class LagrangeSPH(Coupler):
         G = float(getattr(mesh, "shear_modulus", 0.0))
         rec["c"] = np.sqrt(e["sound_speed"]["value"] ** 2 + 4.0 * G / (3.0 * rec["rho"]))
         _fill_stress(rec, e, "stress")
-        return rows, rec
 
     def particles(self, coupled):
         """(own count, :data:`PAIR_DTYPE` records of the held SPH matter: own particles and
@@ -576,13 +580,7 @@ class LagrangeSPH(Coupler):
         mine = np.flatnonzero(np.isin(own_el["id"], self.band))
         e = own_el[mine]
         rec = pair_records(len(e))
-        rec["m"] = e["mass"]["value"]
-        rec["rho"] = e["density"]["value"]
-        rec["h"] = self.h
-        rec["p"] = e["pressure"]["value"]
-        G = float(getattr(mesh, "shear_modulus", 0.0))
-        rec["c"] = np.sqrt(e["sound_speed"]["value"] ** 2 + 4.0 * G / (3.0 * rec["rho"]))
-        _fill_stress(rec, e, "stress")
+        self._element_state(rec, e, mesh)
         cols = gather_columns(red, [e["vertices"].astype(float)])
         vert_all = np.rint(cols[0]).reshape(-1, dim + 1).astype(np.int64)
         b0, eid = self._gather_records(red, rec, e["id"])
