@@ -431,19 +431,24 @@ def lagrange_sph_section(out=RESULTS / "lagrange_sph.md"):
               "Plane strain (`dim=2`), default resolution; the figures at the end time "
               "reached (`debris_measures`).", "",
               "| speed | run | reached | stopped by | front velocity | cloud diameter | "
-              "hole diameter | particle-steps inside | wall s |", "|---|---|---|---|---|---|"
-              "---|---|---|"]
-    for speed in (2000.0, 6700.0):
-        for all_sph in (False, True):
-            sim = ball_plate(speed=speed, all_sph=all_sph)
-            t, err = _run_timed(sim)
-            m = debris_measures(sim)
-            inside = sim.totals().get("lagrange_sph.particles_inside", "-")
-            lines.append(f"| {speed:.0f} m/s | {'all-SPH' if all_sph else 'coupled'} | "
-                         f"{sim.time * 1e6:.2f} us | {err or '-'} | "
-                         f"{m['cloud_front_velocity']:.0f} m/s | "
-                         f"{1e3 * m['cloud_diameter']:.1f} mm | "
-                         f"{1e3 * m['hole_diameter']:.1f} mm | {inside} | {t:.1f} |")
+              "hole diameter | particle-steps inside | eroded elements | steps | wall s |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    runs = [(2000.0, False, False), (2000.0, True, False), (6700.0, False, False),
+            (6700.0, False, True), (6700.0, True, False)]
+    for speed, all_sph, erode in runs:
+        sim = ball_plate(speed=speed, all_sph=all_sph, erode=erode)
+        t, err = _run_timed(sim)
+        m = debris_measures(sim)
+        tot = sim.totals()
+        inside = tot.get("lagrange_sph.particles_inside", "-")
+        eroded = f"{tot['lagrange_sph.eroded_elements']:.0f}" if erode else "-"
+        label = "all-SPH" if all_sph else ("coupled, erode=1" if erode else "coupled")
+        lines.append(f"| {speed:.0f} m/s | {label} | "
+                     f"{sim.time * 1e6:.2f} us | {err or '-'} | "
+                     f"{m['cloud_front_velocity']:.0f} m/s | "
+                     f"{1e3 * m['cloud_diameter']:.1f} mm | "
+                     f"{1e3 * m['hole_diameter']:.1f} mm | {inside} | {eroded} | "
+                     f"{sim.step_count} | {t:.1f} |")
     load1 = load()
     lines += ["", f"Host load (1 min, `uptime`): {load0:.1f} before, {load1:.1f} after "
               "(2 cores shared by several jobs).", ""]

@@ -500,8 +500,10 @@ class LagrangeSPH(Coupler):
         P_el[:] = np.bincount(erow[on], b["m"][ib[on]] * du_b[on], minlength=held)
         sph.add_external("particles", "force", F_sph)
         sph.add_external("particles", "power", P_sph)
-        # contact: a released pair (the bodies part) is no support of the particle's
-        # density and velocity gradient
+        # contact: a released pair does no work by its stress (Campbell et al.), so it
+        # hands the particle no density rate or velocity gradient either: with them, the
+        # continuity of a particle beside a receding mesh fell with no force to match
+        # (eroded debris blew up in tension; at 6.7 km/s an element inverted at 0.78 us)
         kin = sel & (released == 0) if not self.bond else sel
         self._kinematics(sph, prow[kin], drho[kin], grad[kin], n_own)
         mesh.add_external("nodes", "force", F_n)

@@ -315,8 +315,10 @@ def ball_plate(plate="solid", dim=2, speed=6700.0, diameter=9.53e-3, thickness=2
     or flatten below ``erode_quality`` in the coming step, becomes an SPH particle of the
     plate's set (mass, momentum and energy kept; the count is the coupler's book
     ``lagrange_sph.eroded_elements``), and the run goes on.  Without erosion
-    (``erode=0``) the mesh inverts at 6.7 km/s (``ElementInversionError`` at t = 0.78 us at
-    the default resolution).  ``--plot``: the mesh and the particles in one picture.
+    (``erode=0``) the run also reaches 4 us at the default resolution, but the flattening
+    elements cut the mesh's time step (7x the steps of ``erode=1``; measured in
+    ``benchmarks/results/lagrange_sph.md``).  ``--plot``: the mesh and the particles in one
+    picture.
 
     Parameters
     ----------
