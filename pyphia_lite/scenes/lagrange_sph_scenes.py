@@ -279,6 +279,10 @@ def _coupled_class():
             imp = self.impact  # the window about the impact: 3 diameters wide
             D, t = imp["diameter"], imp["thickness"]
             (x0, x1), (y0, y1) = (-1.5 * D, 1.5 * D), (-t - 1.2 * D, 1.3 * D)
+            nodes = ball.nodes.data["coords"][axes[1]]
+            low = min(float(np.min(d["coords"][axes[1]], initial=0.0)),
+                      float(np.min(nodes, initial=0.0)))
+            y0 = min(y0, low - 0.1 * D)  # the debris cloud's front in the picture
             if ax is None:
                 _, axs = plot.panels(1, aspect=(y1 - y0) / (x1 - x0))
                 ax = np.atleast_1d(axs)[0]
