@@ -313,8 +313,8 @@ class LagrangeSPH(Coupler):
     backend : {"c", "numpy"}
     erode : bool
         Convert failing elements into SPH particles of the SPH member instead of stopping
-        the run (:meth:`erosion_rows`, :func:`~pyphia_lite.coupling.convert.
-        elements_to_particles`).
+        the run (:meth:`erosion_rows`,
+        :func:`~pyphia_lite.coupling.convert.elements_to_particles`).
     erode_strain : float
         Plastic strain above which an element is eroded [-].
     erode_quality : float
