@@ -89,6 +89,7 @@ particles found inside.
 import numpy as np
 
 from pyphia_lite.coupling.coupled import Coupler
+from pyphia_lite.data.types import columns
 from pyphia_lite.errors import InputError
 
 #: the records of the pair loop: one dtype for SPH and virtual particles
@@ -98,12 +99,6 @@ PAIR_DTYPE = np.dtype([("x", "f8", 3), ("v", "f8", 3), ("m", "f8"), ("rho", "f8"
 #: the order of the deviatoric stress components in ``PAIR_DTYPE["s"]``
 STRESS_ORDER = ("xx", "yy", "zz", "xy", "xz", "yz")
 _INDEX = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
-
-
-def _columns(array, field, dim=None):
-    c = array[field]
-    names = array.dtype[field].names
-    return np.stack([np.asarray(c[a], float) for a in names[:dim]], axis=1)
 
 
 def pair_records(n):
@@ -374,7 +369,7 @@ class LagrangeSPH(Coupler):
         vert = el["vertices"][rows]
         conn = order[np.searchsorted(ids[order], vert)]
         face_rows = order[np.searchsorted(ids[order], face)]
-        X, V = _columns(nodes, "coords"), _columns(nodes, "velocity")
+        X, V = columns(nodes, "coords"), columns(nodes, "velocity")
         self._face_rows, self._conn = face_rows, conn
         rec = pair_records(len(rows))
         rec["x"][:, :dim] = X[conn].mean(axis=1)
@@ -402,8 +397,8 @@ class LagrangeSPH(Coupler):
         d = storage.with_aliens[:held]
         dim = storage.dim
         rec = pair_records(len(d))
-        rec["x"][:, :dim] = _columns(d, "coords")
-        rec["v"][:, :dim] = _columns(d, "velocity")
+        rec["x"][:, :dim] = columns(d, "coords")
+        rec["v"][:, :dim] = columns(d, "velocity")
         rec["m"] = d["mass"]["value"]
         rec["rho"] = d["density"]["value"]
         rec["h"] = d["smoothing_length"]["value"]
@@ -594,8 +589,8 @@ class LagrangeSPH(Coupler):
         nd = nodes.data
         pick = np.isin(nd["id"], need)
         nid, X, V = gather_columns(red, [nd["id"][pick].astype(float),
-                                         _columns(nd[pick], "coords"),
-                                         _columns(nd[pick], "velocity")])
+                                         columns(nd[pick], "coords"),
+                                         columns(nd[pick], "velocity")])
         nid = np.rint(nid).astype(np.int64)
         X, V = X.reshape(len(nid), dim), V.reshape(len(nid), dim)
         o = np.argsort(nid, kind="stable")
@@ -654,7 +649,7 @@ class LagrangeSPH(Coupler):
         nd, el = mesh.sets["nodes"].with_aliens, mesh.sets["elements"].data
         if not len(el):
             return np.zeros(0, np.int64)
-        X, V, f = (_columns(nd, k) for k in ("coords", "velocity", "force"))
+        X, V, f = (columns(nd, k) for k in ("coords", "velocity", "force"))
         m = nd["mass"]["value"][:, None]
         Xp = X + dt * (V + 0.5 * dt * (f + F_ext) / m)
         ids = nd["id"]
@@ -684,7 +679,7 @@ class LagrangeSPH(Coupler):
             ids = nd["id"]
             order = np.argsort(ids, kind="stable")
             cells = order[np.searchsorted(ids[order], el["vertices"])]
-            band, faces = boundary_band(_columns(nd, "coords"), cells, self.layers,
+            band, faces = boundary_band(columns(nd, "coords"), cells, self.layers,
                                         planes=self.mirrors)
             o = np.argsort(el["id"][band], kind="stable")
             self.band, self.band_faces = el["id"][band][o], ids[faces][o]
@@ -754,7 +749,7 @@ class LagrangeSPH(Coupler):
         near = near[near < len(d)]
         if not len(near) or not len(mesh.sets["elements"].data):
             return  # (a rank may own no element)
-        x = _columns(d[near], "coords")
+        x = columns(d[near], "coords")
         found = np.isfinite(mesh.sample(x, "density", outside="nan")["density"])
         n = int(found.sum())
         self.book("particles_inside", n)
