@@ -59,6 +59,28 @@ the mesh in its own elements (``Lagrange.sample``): a particle inside an element
 counted (books ``particles_inside``, per step) and the first one is kept in
 ``LagrangeSPH.first_inside`` (step, particle id, position).
 
+*Erosion* (``erode=True``, serial).  Before every step the elements whose plastic strain
+passes ``erode_strain``, or that at the end of the step (the mesh's own drift with the
+coming forces, internal and coupling) would invert or have a shape quality below
+``erode_quality``, become SPH particles of the SPH member
+(:func:`~pyphia_lite.coupling.convert.elements_to_particles`: one per element, mass,
+momentum and total energy kept and checked; Johnson, Stryk & Beissel 1996), the band is
+rebuilt around the new surface and the forces are computed again, until no element fails.
+The new particles meet the mesh through the same pairs (contact).  Books:
+``eroded_elements``, ``eroded_mass``, ``eroded_heat`` (kinetic energy the averaging of the
+nodes' velocities turned into heat).
+
+*MPI.*  The mesh and the particles are decomposed by the same generators (the coupled
+run's one decomposition).  Every step each rank gathers the virtual particles of the
+whole band (each band element from its owner, positions and velocities from the band's
+nodes, gathered from theirs) and the SPH particles within reach of them, both in id
+order, computes every pair, and keeps the forces on its own particles and on the nodes
+and elements it holds (the mesh moves its aliens too): the sums of the serial run
+(``tests/test_lagrange_sph_mpi.py``: ``bar_interface`` on 1-4 ranks within 1e-10).  The
+cost grows with the band, not with the run: fine for a contact surface.  Under MPI
+``particles_inside`` counts the particles inside the rank's own elements; erosion is
+serial only.
+
 Books (``totals()`` under ``<name>.``): the momentum handed to each side, the energy
 handed to each side (work at the start-of-step velocities and heat), the pairs and the
 particles found inside.
@@ -229,6 +251,36 @@ def boundary_band(points, cells, layers=3, planes=()):
     return band, faces[nearest]
 
 
+def _rows_of(ids, wanted):
+    """The rows of ``wanted`` ids among ``ids`` (any shape), -1 where absent."""
+    ids = np.asarray(ids)
+    wanted = np.asarray(wanted, np.int64)
+    if not len(ids):
+        return np.full(wanted.shape, -1, np.int64)
+    order = np.argsort(ids, kind="stable")
+    pos = np.clip(np.searchsorted(ids[order], wanted), 0, len(ids) - 1)
+    return np.where(ids[order][pos] == wanted, order[pos], -1)
+
+
+def simplex_quality(P):
+    r"""Signed volume and shape quality of simplices ``P`` ((n, d + 1, d) vertex
+    positions): triangles :math:`q = 4\sqrt3\,A/\sum_{edges} l^2`, tetrahedra
+    :math:`q = 6\sqrt2\,V/\bar l^3` with :math:`\bar l` the root mean square edge
+    (both 1 for the regular simplex, 0 for a flat one; negative when inverted)."""
+    d = P.shape[2]
+    E = P[:, 1:] - P[:, :1]
+    if d == 2:
+        vol = 0.5 * (E[:, 0, 0] * E[:, 1, 1] - E[:, 0, 1] * E[:, 1, 0])
+    else:
+        vol = np.linalg.det(E) / 6.0
+    pairs = [(i, j) for i in range(d + 1) for j in range(i + 1, d + 1)]
+    l2 = sum(((P[:, i] - P[:, j]) ** 2).sum(axis=1) for i, j in pairs)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = 4.0 * np.sqrt(3.0) * vol / l2 if d == 2 else \
+            6.0 * np.sqrt(2.0) * vol / (l2 / len(pairs)) ** 1.5
+    return vol, q
+
+
 class LagrangeSPH(Coupler):
     """Virtual SPH particles on a Lagrange mesh's boundary band, paired with SPH particles.
 
@@ -254,11 +306,23 @@ class LagrangeSPH(Coupler):
     kernel : str
         The SPH kernel.
     backend : {"c", "numpy"}
+    erode : bool
+        Convert failing elements into SPH particles of the SPH member instead of stopping
+        the run (:meth:`erosion_rows`,
+        :func:`~pyphia_lite.coupling.convert.elements_to_particles`).
+    erode_strain : float
+        Plastic strain above which an element is eroded [-].
+    erode_quality : float
+        Shape quality (1: equilateral, 0: flat; :func:`simplex_quality`) below which an
+        element at the end of the coming step is eroded [-]; one that would invert is.
+    layers : int
+        Rings of the boundary band, to rebuild it when elements were eroded.
     name : str
     """
 
     def __init__(self, mesh_member, sph_member, *, h, band, alpha=1.0, beta=2.0, bond=False,
                  mirrors=(), kernel="cubic", backend="c", check_inside=True, share="face",
+                 erode=False, erode_strain=2.0, erode_quality=0.1, layers=3,
                  name="lagrange_sph"):
         super().__init__()
         if not h > 0:
@@ -275,6 +339,12 @@ class LagrangeSPH(Coupler):
         if share not in ("face", "element"):
             raise InputError(f"LagrangeSPH: share must be 'face' or 'element', got {share!r}")
         self.share = share
+        self.erode, self.layers = bool(erode), int(layers)
+        self.erode_strain, self.erode_quality = float(erode_strain), float(erode_quality)
+        if self.erode and not (self.erode_strain > 0 and 0 <= self.erode_quality < 1):
+            raise InputError(f"LagrangeSPH: need erode_strain > 0 and 0 <= erode_quality < 1, "
+                             f"got {erode_strain!r}, {erode_quality!r}")
+        self.last_erosion = None
         self.first_inside = None
         self.last_pairs = None
 
@@ -304,7 +374,12 @@ class LagrangeSPH(Coupler):
         rec = pair_records(len(rows))
         rec["x"][:, :dim] = X[conn].mean(axis=1)
         rec["v"][:, :dim] = (V[face_rows] if self.share == "face" else V[conn]).mean(axis=1)
-        e = el[rows]
+        self._element_state(rec, el[rows], mesh)
+        return rows, rec
+
+    def _element_state(self, rec, e, mesh):
+        r"""Mass, density, h, pressure, sound speed :math:`\sqrt{c^2 + 4G/(3\rho)}` and
+        deviatoric stress of the virtual particles ``rec`` from their elements ``e``."""
         rec["m"] = e["mass"]["value"]
         rec["rho"] = e["density"]["value"]
         rec["h"] = self.h
@@ -312,7 +387,6 @@ class LagrangeSPH(Coupler):
         G = float(getattr(mesh, "shear_modulus", 0.0))
         rec["c"] = np.sqrt(e["sound_speed"]["value"] ** 2 + 4.0 * G / (3.0 * rec["rho"]))
         _fill_stress(rec, e, "stress")
-        return rows, rec
 
     def particles(self, coupled):
         """(own count, :data:`PAIR_DTYPE` records of the held SPH matter: own particles and
@@ -379,42 +453,54 @@ class LagrangeSPH(Coupler):
             self.books.setdefault(f"momentum_{k}_to_particles", 0.0)
             self.books.setdefault(f"momentum_{k}_to_mesh", 0.0)
         for key in ("power_to_particles", "power_to_mesh", "pairs", "pairs_released",
-                    "particles_inside"):
+                    "particles_inside") + (("eroded_elements", "eroded_mass", "eroded_heat")
+                                           if self.erode else ()):
             self.books.setdefault(key, 0.0)
 
     def exchange(self, coupled, dt):
         """The pair forces of the coming step: forces and powers on the own SPH particles,
-        element forces (shared 1/(d+1) by the mesh) and powers on the held band elements."""
+        element forces (shared 1/(d+1) by the mesh) and powers on the held band elements.
+        With ``erode``: first the elements that would fail in the step (:meth:`erosion_rows`,
+        with these forces) become SPH particles, and the forces are computed again, until
+        none fails (at most ``ERODE_PASSES`` times)."""
         mesh, sph = self._mesh(coupled), coupled.members[self.sph_member]
-        if coupled.reducer.size > 1:
-            raise InputError(
-                "LagrangeSPH does not run under MPI yet: a rank must hold every band element "
-                "within 2h of its particles and every particle within 2h of the band "
-                "elements that load its nodes, and the mesh's halo is topological (rings "
-                "around the rank's own elements), not by distance; run it serially")
+        if self.erode and coupled.decomposition is not None:
+            raise InputError("LagrangeSPH(erode=True) runs serially: under MPI the mesh's "
+                             "halo is topological and static, and erosion changes the mesh")
         dim = mesh.dim
         self._open_books(dim)
-        a, n_own, b, src, flip, rows, ia, ib = self.pairs(coupled)
-        force, du_a, du_b, released, drho, grad = pair_forces(
-            a, b, ia, ib, dim=dim, kernel=self.kernel, alpha=self.alpha, beta=self.beta,
-            bond=self.bond, backend=self.backend)
+        for _ in range(self.ERODE_PASSES if self.erode else 1):
+            f = self._forces(coupled)
+            if not self.erode:
+                break
+            bad = self.erosion_rows(mesh, dt, f["F_n"])
+            if not len(bad):
+                break
+            self._erode(coupled, bad)
+        else:
+            f = self._forces(coupled)
+        a, n_own, b, ia, ib = (f[k] for k in ("a", "n_own", "b", "ia", "ib"))
+        force, du_a, du_b, released, drho, grad = f["pair"]
         self.last_pairs = (ia, ib)
-        on_b = -force
-        fl = flip[ib]
-        for axis in {int(x) for x in fl if x >= 0}:  # reactions on images: mirrored back
-            on_b[fl == axis, axis] *= -1.0
-        sel = ia < n_own
-        F_sph = np.stack([np.bincount(ia[sel], force[sel, k], minlength=n_own)
+        prow, erow = f["prow"], f["erow"]  # own particle row, held element row (-1: none)
+        sel = prow >= 0
+        own = prow[sel]
+        F_sph = np.stack([np.bincount(own, force[sel, k], minlength=n_own)
                           for k in range(dim)], axis=1) if n_own else np.zeros((0, dim))
-        P_sph = np.bincount(ia[sel], a["m"][ia[sel]] * du_a[sel], minlength=n_own)
+        P_sph = np.bincount(own, a["m"][ia[sel]] * du_a[sel], minlength=n_own)
         el, nd = mesh.sets["elements"], mesh.sets["nodes"]
-        held, held_nodes = el.n_own + el.n_alien, nd.n_own + nd.n_alien
-        target = src[ib]  # the band row of each pair's virtual partner
-        F_n, P_el = self.nodal_forces(on_b, target, held_nodes, dim), np.zeros(held)
-        P_el[:] = np.bincount(rows[target], b["m"][ib] * du_b, minlength=held)
+        held = el.n_own + el.n_alien
+        F_n, P_el = f["F_n"], np.zeros(held)
+        on = erow >= 0
+        P_el[:] = np.bincount(erow[on], b["m"][ib[on]] * du_b[on], minlength=held)
         sph.add_external("particles", "force", F_sph)
         sph.add_external("particles", "power", P_sph)
-        self._kinematics(sph, ia[sel], drho[sel], grad[sel], n_own)
+        # contact: a released pair does no work by its stress (Campbell et al.), so it
+        # hands the particle no density rate or velocity gradient either: with them, the
+        # continuity of a particle beside a receding mesh fell with no force to match
+        # (eroded debris blew up in tension; at 6.7 km/s an element inverted at 0.78 us)
+        kin = sel & (released == 0) if not self.bond else sel
+        self._kinematics(sph, prow[kin], drho[kin], grad[kin], n_own)
         mesh.add_external("nodes", "force", F_n)
         mesh.add_external("elements", "power", P_el)
         n_el, n_nd = el.n_own, nd.n_own
@@ -425,7 +511,181 @@ class LagrangeSPH(Coupler):
         self.book("power_to_mesh", dt * P_el[:n_el].sum())
         self.book("pairs", int(sel.sum()))
         self.book("pairs_released", int(released[sel].sum()))
-        self._near = np.unique(ia[sel])
+        self._near = np.unique(own)
+
+    #: the most erosion passes of one step (each: forces, failing elements, conversion)
+    ERODE_PASSES = 6
+
+    def _forces(self, coupled):
+        """The pairs of the present state and their forces; the node forces ``F_n`` of
+        the mesh."""
+        if coupled.decomposition is not None:
+            return self._forces_parallel(coupled)
+        mesh = self._mesh(coupled)
+        dim = mesh.dim
+        a, n_own, b, src, flip, rows, ia, ib = self.pairs(coupled)
+        pair = pair_forces(a, b, ia, ib, dim=dim, kernel=self.kernel, alpha=self.alpha,
+                           beta=self.beta, bond=self.bond, backend=self.backend)
+        on_b = self._reactions(pair[0], flip[ib])
+        nd = mesh.sets["nodes"]
+        target = src[ib]  # the band row of each pair's virtual partner
+        F_n = self.nodal_forces(on_b, target, nd.n_own + nd.n_alien, dim)
+        return dict(a=a, n_own=n_own, b=b, ia=ia, ib=ib, pair=pair, F_n=F_n,
+                    prow=np.where(ia < n_own, ia, -1), erow=rows[target])
+
+    @staticmethod
+    def _reactions(force, fl):
+        """The forces on the virtual partners, those on mirror images mirrored back."""
+        on_b = -force
+        for axis in {int(x) for x in fl if x >= 0}:
+            on_b[fl == axis, axis] *= -1.0
+        return on_b
+
+    #: the float columns of a :data:`PAIR_DTYPE` record, gathered over the ranks
+    _PAIR_COLUMNS = ("x", "v", "m", "rho", "h", "p", "c", "s", "omega")
+
+    def _gather_records(self, red, rec, ids):
+        """Every rank's ``rec`` (:data:`PAIR_DTYPE`) and ``ids`` on every rank, sorted by
+        id (the order of a serial run's records: the pair sums come out in one order
+        whatever the decomposition)."""
+        from pyphia_lite.coupling.coupled import gather_columns
+
+        cols = gather_columns(red, [rec[k] for k in self._PAIR_COLUMNS] + [ids])
+        out = pair_records(len(cols[-1]))
+        for k, c in zip(self._PAIR_COLUMNS, cols):
+            out[k] = c.reshape(out[k].shape)
+        gid = np.rint(cols[-1]).astype(np.int64)
+        order = np.argsort(gid, kind="stable")
+        return out[order], gid[order]
+
+    def _forces_parallel(self, coupled):
+        r"""The pairs under MPI: every rank gathers the virtual particles of the whole band
+        (each band element from the rank that owns it, its position and velocity from the
+        band's nodes gathered from their owners) and the SPH particles within reach of
+        them (from their owners), both in id order, and computes every pair; it keeps the
+        forces on its own particles, on the nodes and elements it holds (own and aliens:
+        the mesh moves every node it holds) -- the sums of a serial run, in the same
+        order, so the run equals the serial one to round-off."""
+        from pyphia_lite.coupling.coupled import gather_columns
+        from pyphia_lite.neighbors import cross_list
+
+        red = coupled.reducer
+        mesh, sph = self._mesh(coupled), coupled.members[self.sph_member]
+        dim = mesh.dim
+        nodes, el = mesh.sets["nodes"], mesh.sets["elements"]
+        own_el = el.data
+        mine = np.flatnonzero(np.isin(own_el["id"], self.band))
+        e = own_el[mine]
+        rec = pair_records(len(e))
+        self._element_state(rec, e, mesh)
+        cols = gather_columns(red, [e["vertices"].astype(float)])
+        vert_all = np.rint(cols[0]).reshape(-1, dim + 1).astype(np.int64)
+        b0, eid = self._gather_records(red, rec, e["id"])
+        vert = vert_all[np.argsort(gather_columns(red, [e["id"].astype(float)])[0],
+                                   kind="stable")]
+        face = self.band_faces[np.searchsorted(self.band, eid)]
+        # the band's nodes, from their owners
+        need = np.union1d(vert.ravel(), face.ravel())
+        nd = nodes.data
+        pick = np.isin(nd["id"], need)
+        nid, X, V = gather_columns(red, [nd["id"][pick].astype(float),
+                                         columns(nd[pick], "coords"),
+                                         columns(nd[pick], "velocity")])
+        nid = np.rint(nid).astype(np.int64)
+        X, V = X.reshape(len(nid), dim), V.reshape(len(nid), dim)
+        o = np.argsort(nid, kind="stable")
+        nid, X, V = nid[o], X[o], V[o]
+        at = lambda ids: np.searchsorted(nid, ids)  # noqa: E731
+        b0["x"][:, :dim] = X[at(vert)].mean(axis=1)
+        b0["v"][:, :dim] = (V[at(face)] if self.share == "face" else V[at(vert)]).mean(axis=1)
+        b, src, flip = self._mirrored(b0, dim)
+        # the SPH particles within reach of the band, from their owners
+        n_own, a_own = self.particles(coupled)
+        a_own = a_own[:n_own]
+        pid_own = sph.sets["particles"].data["id"][:n_own]
+        if len(a_own) and len(b):
+            nl = cross_list(np.ascontiguousarray(a_own["x"][:, :dim]),
+                            2.0 * np.maximum(a_own["h"], self.h),
+                            np.ascontiguousarray(b["x"][:, :dim]), rule="gather")
+            near = np.unique(nl.pairs()[0])
+        else:
+            near = np.zeros(0, np.int64)
+        a, pid = self._gather_records(red, a_own[near], pid_own[near])
+        if len(a) and len(b):
+            nl = cross_list(np.ascontiguousarray(a["x"][:, :dim]),
+                            2.0 * np.maximum(a["h"], self.h),
+                            np.ascontiguousarray(b["x"][:, :dim]), rule="gather")
+            ia, ib = (x.astype(np.int64) for x in nl.pairs())
+        else:
+            ia = ib = np.zeros(0, np.int64)
+        pair = pair_forces(a, b, ia, ib, dim=dim, kernel=self.kernel, alpha=self.alpha,
+                           beta=self.beta, bond=self.bond, backend=self.backend)
+        on_b = self._reactions(pair[0], flip[ib])
+        target = src[ib]
+        # the rows here of each pair's particle (own) and element and corner nodes (held)
+        prow = _rows_of(pid_own, pid[ia])
+        erow = _rows_of(el.with_aliens["id"], eid[target])
+        corners = (face if self.share == "face" else vert)[target]
+        crow = _rows_of(nodes.with_aliens["id"], corners)
+        n_held = nodes.n_own + nodes.n_alien
+        F_n = np.zeros((n_held, dim))
+        k_nodes = corners.shape[1] if corners.ndim == 2 else dim
+        for c in range(k_nodes):
+            ok = crow[:, c] >= 0
+            for k in range(dim):
+                F_n[:, k] += np.bincount(crow[ok, c], on_b[ok, k] / k_nodes,
+                                         minlength=n_held)
+        return dict(a=a, n_own=n_own, b=b, ia=ia, ib=ib, pair=pair, F_n=F_n, prow=prow,
+                    erow=erow)
+
+    def erosion_rows(self, mesh, dt, F_ext):
+        r"""The own elements to erode before a step of ``dt``: plastic strain above
+        ``erode_strain`` now, or at the end of the step a volume :math:`\le 0` (it would
+        invert) or a shape quality (:func:`simplex_quality`) below ``erode_quality``.  The
+        end-of-step positions are those of the mesh's own drift, :math:`\mathbf x +
+        \Delta t\,(\mathbf v + \tfrac{\Delta t}{2}(\mathbf f + \mathbf F_{ext})/m)`
+        (nodes' internal forces ``f`` and the coupling's ``F_ext``), so the prediction is
+        the step's own unless a boundary condition moves a node."""
+        nd, el = mesh.sets["nodes"].with_aliens, mesh.sets["elements"].data
+        if not len(el):
+            return np.zeros(0, np.int64)
+        X, V, f = (columns(nd, k) for k in ("coords", "velocity", "force"))
+        m = nd["mass"]["value"][:, None]
+        Xp = X + dt * (V + 0.5 * dt * (f + F_ext) / m)
+        ids = nd["id"]
+        order = np.argsort(ids, kind="stable")
+        conn = order[np.searchsorted(ids[order], el["vertices"])]
+        vol, q = simplex_quality(Xp[conn])
+        bad = (vol <= 0.0) | (q < self.erode_quality) | ~np.isfinite(q)
+        if "plastic_strain" in el.dtype.names:
+            bad |= el["plastic_strain"]["value"] > self.erode_strain
+        return np.flatnonzero(bad)
+
+    def _erode(self, coupled, rows):
+        """Elements ``rows`` become particles of the SPH member; the band is rebuilt."""
+        from pyphia_lite.coupling.convert import elements_to_particles
+
+        mesh, sph = self._mesh(coupled), coupled.members[self.sph_member]
+        storage = sph.sets["particles"]
+        new, report = elements_to_particles(mesh, rows, storage.dtype, h=self.h)
+        storage.append(new)
+        sph.elements_changed("particles", rates=True)
+        self.book("eroded_elements", len(rows))
+        self.book("eroded_mass", float(new["mass"]["value"].sum()))
+        self.book("eroded_heat", report.kinetic_to_internal)
+        self.last_erosion = report
+        nd, el = mesh.sets["nodes"].data, mesh.sets["elements"].data
+        if len(el):
+            ids = nd["id"]
+            order = np.argsort(ids, kind="stable")
+            cells = order[np.searchsorted(ids[order], el["vertices"])]
+            band, faces = boundary_band(columns(nd, "coords"), cells, self.layers,
+                                        planes=self.mirrors)
+            o = np.argsort(el["id"][band], kind="stable")
+            self.band, self.band_faces = el["id"][band][o], ids[faces][o]
+        else:
+            self.band = np.zeros(0, np.int64)
+            self.band_faces = np.zeros((0, mesh.dim), np.int64)
 
     def nodal_forces(self, on_virtual, target, n_nodes, dim):
         r"""The external node forces of the mesh from the forces ``on_virtual`` of the
@@ -499,5 +759,5 @@ class LagrangeSPH(Coupler):
                                  x[i].tolist())
 
 
-__all__ = ["LagrangeSPH", "PAIR_DTYPE", "boundary_band", "boundary_faces", "pair_forces",
-           "pair_forces_numpy", "pair_records"]
+__all__ = ["LagrangeSPH", "PAIR_DTYPE", "boundary_band", "boundary_faces",
+           "pair_forces", "pair_forces_numpy", "pair_records", "simplex_quality"]
