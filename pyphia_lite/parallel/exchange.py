@@ -64,7 +64,7 @@ import zlib
 
 import numpy as np
 
-from pyphia_lite.parallel.voronoi import halo_mask, region_gap
+from pyphia_lite.parallel.voronoi import halo_gaps, region_gap
 
 #: the halo skin as a fraction of the set's mean horizon (see the module docstring):
 #: a plan then holds while elements move up to a tenth of a horizon, about as long as
@@ -236,12 +236,37 @@ def field_datatype(dtype, fields=None):
     if fields is None or list(fields) == list(dtype.names):
         dt = record_datatype(dtype)
     else:
-        fields = [f for f in dtype.names if f in set(fields)]  # record order
-        sub = np.dtype({"names": fields, "formats": [dtype[f] for f in fields],
-                        "offsets": [dtype.fields[f][1] for f in fields],
-                        "itemsize": dtype.itemsize})
-        dt = record_datatype(sub)
+        dt = _runs_datatype(dtype, [f for f in dtype.names if f in set(fields)])
     _FIELD_TYPES[key] = dt
+    return dt
+
+
+def _runs_datatype(dtype, fields):
+    """The committed type of ``fields`` of a record of ``dtype`` as the few contiguous
+    byte runs they make (adjacent fields merged), each a run of the widest integer
+    unit that divides every offset and length, extent the record.
+
+    A struct type with one member per field (and per component) costs MPICH's pack a
+    segment per member and record: on the SPH halo (12 of 19 fields, 1540 records)
+    0.40 ms per transfer against 0.05 ms as 3 runs of 8-byte words, and 0.04 ms for
+    whole records (benchmarks/results/parallel.md).  The bytes travel unconverted: a
+    homogeneous machine, as :func:`exchange_records`' whole records."""
+    from pyphia_lite.data.datatypes import _mpi
+
+    MPI = _mpi()
+    runs = []
+    for f in sorted(fields, key=lambda f: dtype.fields[f][1]):
+        off, size = dtype.fields[f][1], dtype[f].itemsize
+        if runs and runs[-1][0] + runs[-1][1] == off:
+            runs[-1][1] += size
+        else:
+            runs.append([off, size])
+    unit = next(u for u in (8, 4, 2, 1) if all(o % u == 0 and n % u == 0 for o, n in runs))
+    base = {8: MPI.INT64_T, 4: MPI.INT32_T, 2: MPI.INT16_T, 1: MPI.BYTE}[unit]
+    runs_type = base.Create_indexed([n // unit for _, n in runs], [o // unit for o, _ in runs])
+    dt = runs_type.Create_resized(0, dtype.itemsize)
+    runs_type.Free()
+    dt.Commit()
     return dt
 
 
@@ -514,21 +539,44 @@ class Halo(_PlannedHalo):
     def targets(self, sim, name, reach=None):
         """Per destination rank, the own elements of set ``name`` within their reach
         (``reach``, default the horizons) of its region or of a periodic image of it."""
-        dec = self.dec
-        own = sim.sets[name].data
-        x = coords_of(own)
         if reach is None:
-            reach = horizon_of(own)
-        reach = np.broadcast_to(np.asarray(reach, dtype=np.float64), (len(x),))
+            reach = horizon_of(sim.sets[name].data)
+        return self._select(self._gaps(sim, name, reach), reach)
+
+    def _gaps(self, sim, name, widest):
+        """The region gaps of the own elements of set ``name`` and of their periodic
+        images within ``widest`` (a number or one per element) of a region:
+        ``(x, axes, [(sel, shift, rows, cols, gap), ...])`` -- :func:`~.voronoi.halo_gaps`
+        of ``x[sel] + shift`` (``sel`` None: the elements themselves).  A plan's build
+        selects twice from them (:meth:`_select`): the gaps are computed once."""
+        dec = self.dec
+        x = coords_of(sim.sets[name].data)
+        widest = np.broadcast_to(np.asarray(widest, dtype=np.float64), (len(x),))
         w = dec.weights if dec.weighted else None
-        mask = halo_mask(x, dec.rank, dec.generators, reach, w)
         axes = periodic_axes(sim)
+        out = [(None, None, *halo_gaps(x, dec.rank, dec.generators, widest, w))]
         for shift in periodic_shifts(axes, x.shape[1]):
-            sel = np.flatnonzero(near_image(x, shift, axes, reach))
+            sel = np.flatnonzero(near_image(x, shift, axes, widest))
             if len(sel):
-                mask[sel] |= halo_mask(x[sel] + shift, dec.rank, dec.generators,
-                                       reach[sel], w)
-        return [np.flatnonzero(mask[:, r]) for r in range(dec.size)]
+                out.append((sel, shift, *halo_gaps(x[sel] + shift, dec.rank,
+                                                   dec.generators, widest[sel], w)))
+        return x, axes, out
+
+    def _select(self, gaps, reach):
+        """Per destination rank, the own elements within ``reach`` (at most the width
+        the ``gaps`` of :meth:`_gaps` were computed for) of its region or of a periodic
+        image of it."""
+        x, axes, entries = gaps
+        reach = np.broadcast_to(np.asarray(reach, dtype=np.float64), (len(x),))
+        mask = np.zeros((len(x), self.dec.size), dtype=bool)
+        for sel, shift, rows, cols, gap in entries:
+            if sel is None:
+                mask[rows, cols] = gap < reach[rows]
+                continue
+            r = reach[sel]
+            hit = (gap < r[rows]) & near_image(x[sel], shift, axes, r)[rows]
+            mask[sel[rows[hit]], cols[hit]] = True
+        return [np.flatnonzero(mask[:, k]) for k in range(self.dec.size)]
 
     def build(self, sim, name):
         """A new plan for set ``name`` (collective; see the module docstring)."""
@@ -559,12 +607,15 @@ class Halo(_PlannedHalo):
         for k, (p, distance) in enumerate(partners):
             drifts[p] = max(drifts.get(p, 0.0), float(stats[:, 4 + k].max()))
             reach = np.maximum(reach, distance + drifts[p] + margin)
-        index = self.targets(sim, name, reach)
+        # the region gaps once, for the wider of the two passes' reaches (pass 2 reaches
+        # R_i + margin + drift from an element i of another rank: R_i <= r_max)
+        gaps = self._gaps(sim, name, np.maximum(reach, r_max + margin + drift))
+        index = self._select(gaps, reach)
         recv = exchange_counts(comm, np.array([len(i) for i in index], dtype=np.int64))
         theirs = np.empty(int(recv.sum()), dtype=storage.dtype)
         dec.clock.sent += exchange_records(comm, storage, index, recv, theirs)
         # 2. ... and every element within the reach of an element a region sent here
-        extra = self._within_their_reach(sim, name, x, theirs, recv, margin, drift)
+        extra = self._within_their_reach(sim, name, gaps, theirs, recv, margin, drift)
         for r in range(P):
             if len(extra[r]):
                 index[r] = np.union1d(index[r], extra[r])
@@ -580,19 +631,21 @@ class Halo(_PlannedHalo):
         fn = getattr(self.dec.sim, "exchange_reach", None)
         return list(fn(name)) if callable(fn) else []
 
-    def _within_their_reach(self, sim, name, x, theirs, recv, margin, drift):
+    def _within_their_reach(self, sim, name, gaps, theirs, recv, margin, drift):
         """Per source rank r, the own elements j with ``|x_j - y_i| < R_i + margin`` for
-        an element i that r sent (or a periodic image y_i of it)."""
+        an element i that r sent (or a periodic image y_i of it); ``gaps``: the own
+        elements' region gaps (:meth:`_gaps`, wide enough for every such reach)."""
         from pyphia_lite.neighbors import cross_list
 
         P = self.dec.size
+        x = gaps[0]
         out = [np.zeros(0, np.int64) for _ in range(P)]
         if not len(theirs) or not len(x):
             return out
         y, Ry = coords_of(theirs), horizon_of(theirs) + margin
         shifts = [np.zeros(x.shape[1])] + periodic_shifts(periodic_axes(sim), x.shape[1])
         # candidates: the own elements within the largest such reach of a source's region
-        candidates = self.targets(sim, name, float(Ry.max()) + drift)
+        candidates = self._select(gaps, float(Ry.max()) + drift)
         start = 0
         for r, count in enumerate(np.asarray(recv).tolist()):
             yr, Rr = y[start : start + count], Ry[start : start + count]

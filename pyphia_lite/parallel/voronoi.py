@@ -93,12 +93,28 @@ def halo_mask(points, me, generators, width, weights=None):
     """
     g = np.asarray(generators, dtype=np.float64)
     points = np.asarray(points, dtype=np.float64).reshape(-1, g.shape[1])
-    P = len(g)
-    n = len(points)
+    n, P = len(points), len(g)
     mask = np.zeros((n, P), dtype=bool)
     width = np.broadcast_to(np.asarray(width, dtype=np.float64), (n,))
+    rows, cols, gap = halo_gaps(points, me, g, width, weights)
+    mask[rows, cols] = gap < width[rows]
+    return mask
+
+
+def halo_gaps(points, me, generators, width, weights=None):
+    """The (point, rank) pairs that :func:`halo_mask` may mark for ``width``, with the
+    lower bound of the distance from the point to the rank's region
+    (:func:`region_gap`): ``(rows, cols, gap)``.  Computed once for the widest width
+    a caller needs, ``gap < w[rows]`` gives the mask of any narrower ``w`` -- the
+    same as :func:`halo_mask` of it -- without computing the gaps again."""
+    g = np.asarray(generators, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, g.shape[1])
+    P = len(g)
+    n = len(points)
+    width = np.broadcast_to(np.asarray(width, dtype=np.float64), (n,))
+    none = np.zeros(0, dtype=np.int64)
     if n == 0 or P < 2 or not (width > 0).any():
-        return mask
+        return none, none, np.zeros(0)
     f = _gap_terms(points, g, weights)
     # the bound against the own generator alone first (one column per rank); only the
     # pairs it lets through (points near a boundary) get the max over every generator
@@ -106,10 +122,9 @@ def halo_mask(points, me, generators, width, weights=None):
     coarse = coarse < width[:, None]
     coarse[:, me] = False
     rows, cols = np.nonzero(coarse)
-    if len(rows):
-        gap = region_gap_of(f, g, weights, rows, cols)
-        mask[rows, cols] = gap < width[rows]
-    return mask
+    if not len(rows):
+        return none, none, np.zeros(0)
+    return rows, cols, region_gap_of(f, g, weights, rows, cols)
 
 
 def region_gap(points, generators, weights=None):
