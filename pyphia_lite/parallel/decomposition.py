@@ -44,7 +44,9 @@ After every step (:meth:`Decomposition.after_step`), on every rank together:
    largest drift exceeds :data:`MIGRATE_DRIFT` mean horizons (the halo's width grows
    with the drift, so a migration keeps it thin); then the halo plans are dropped and
    the aliens of every
-   set refreshed (``sim.refresh_aliens``).  Between migrations nothing is sorted,
+   set refreshed (``sim.refresh_aliens``) -- unless no element changes rank on any
+   rank (one ``Allreduce`` says so): then plans and aliens stay, only the anchors of
+   the drift move on.  Between migrations nothing is sorted,
    searched or migrated: the methods refresh their aliens by the kept plans.
 
 Load: ``load="time"`` (default) is the measured compute time of the step,
@@ -456,9 +458,19 @@ class Decomposition:
             self.window = []
             self.lost = 0.0
         moved = 0
+        dests = {name: voronoi.owners(coords_of(storage.data), self.generators, self._w())
+                 for name, storage in sim.sets.items()}
+        if self._none_leave(sim, dests):
+            # every element stays with its rank: the own records, and so the halo plans
+            # and the aliens, are unchanged (a plan covers the pairs of the elements'
+            # positions whatever the regions; exchange.Halo): only the anchors move on
+            self.migrated = 0
+            self.migrations += 1
+            self._set_anchors()
+            return 0
         t0 = time.perf_counter()
         for name, storage in sim.sets.items():
-            dest = voronoi.owners(coords_of(storage.data), self.generators, self._w())
+            dest = dests[name]
             sent, received, nbytes = migrate(self.comm, storage, dest)
             self.clock.sent += nbytes
             moved += sent
@@ -472,6 +484,19 @@ class Decomposition:
         for name in sim.sets:
             sim.refresh_aliens(name)
         return moved
+
+    def _none_leave(self, sim, dests):
+        """Whether no element of any rank would change rank (one ``Allreduce``; a
+        wait).  Not for a coupled run: its couplers' plans are kept by the drift of
+        partner sets since the last migration, which new anchors would restart."""
+        if getattr(sim, "members", None):
+            return False
+        t0 = time.perf_counter()
+        leaving = np.array([sum(int((d != self.rank).sum()) for d in dests.values())],
+                           dtype=np.int64)
+        self.comm.Allreduce(leaving.copy(), leaving, op=self.MPI.SUM)
+        self.clock.wait += time.perf_counter() - t0
+        return int(leaving[0]) == 0
 
     def _raise_together(self, failure, root):
         """Every rank raises the failure of rank ``root``: the same class (a
