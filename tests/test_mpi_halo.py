@@ -5,6 +5,7 @@
   were kept or rebuilt;
 * a hot element with a large horizon widens the halo only around itself, not along
   the whole boundary (as one global width from the largest horizon did);
+* a kept plan refreshes exactly the fields it names (the others stay);
 * the bytes a step sends grow with the boundary, not with the domain: twice the cells
   per axis, twice the bytes (four times the cells).
 """
@@ -110,3 +111,11 @@ def test_bytes_sent_per_step_grow_with_the_boundary(tmp_path):
     small, large = sent_per_step(tmp_path, 40), sent_per_step(tmp_path, 80)
     assert small > 0
     assert 1.8 <= large / small <= 2.2, (small, large)  # the domain grew by 4
+
+
+def test_a_kept_plan_refreshes_exactly_the_named_fields():
+    # the field subset travels as a few runs of words (exchange._runs_datatype): the
+    # named fields arrive equal, the others keep the first full transfer's values
+    proc = mpirun(2, SCRIPTS / "field_subset.py", timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-3000:]
+    assert "field_subset: ok" in proc.stdout
