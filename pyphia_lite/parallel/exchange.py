@@ -653,8 +653,20 @@ class Halo(_PlannedHalo):
             cand = candidates[r]
             if not count or not len(cand):
                 continue
-            nl = cross_list(np.concatenate([yr + s for s in shifts]), np.tile(Rr, len(shifts)),
-                            x[cand], rule="gather")
+            # only the images that come within their reach of the candidates' bounding
+            # box can reach one (of 9 images in a 2-D periodic box, mostly the first)
+            xc = x[cand]
+            lo, hi = xc.min(axis=0), xc.max(axis=0)
+            pts, rad = [], []
+            for shift in shifts:
+                img = yr + shift
+                keep = np.all((img > lo - Rr[:, None]) & (img < hi + Rr[:, None]), axis=1)
+                pts.append(img[keep])
+                rad.append(Rr[keep])
+            pts = np.concatenate(pts)
+            if not len(pts):
+                continue
+            nl = cross_list(pts, np.concatenate(rad), xc, rule="gather")
             if len(nl.indices):
                 out[r] = cand[np.unique(nl.indices)]
         return out
