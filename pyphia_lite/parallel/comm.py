@@ -57,10 +57,11 @@ def threads_per_rank(comm):
     (``COMM_TYPE_SHARED``), at least 1 -- so that ranks x threads never exceed the
     cores, whether the launcher binds each rank to a core (then 1) or not.
 
-    How to combine them: on a node of C cores, C ranks of one thread each is the
-    first choice here (a rank's Python between the C kernels is serial, the threads
-    speed up only the kernels); fewer ranks with ``--threads T`` each (ranks x T <= C)
-    when memory per rank or the halo's share of the work grows too large.
+    How to combine them (docs/parallel.md, measured): on one node, few ranks with
+    ``--threads T`` each (ranks x T <= C) -- on the 2-core machine 1 rank x 2 threads
+    beat 2 ranks x 1 thread for SPH and Euler (1.66x, 2.14x against 1.48x, 1.76x);
+    more ranks to go beyond a node or its memory (the halo's exchanges and waits are
+    the price of a rank, the serial Python between kernels that of a thread).
     """
     from pyphia_lite.tasks import available_cores
 
