@@ -5,7 +5,8 @@
   were kept or rebuilt;
 * a hot element with a large horizon widens the halo only around itself, not along
   the whole boundary (as one global width from the largest horizon did);
-* a kept plan refreshes exactly the fields it names (the others stay);
+* a kept plan refreshes exactly the fields it names (the others stay), and a migration
+  in which no element changes rank keeps the plans;
 * the bytes a step sends grow with the boundary, not with the domain: twice the cells
   per axis, twice the bytes (four times the cells).
 """
@@ -18,7 +19,7 @@ from mpi_helpers import SCRIPTS, mpirun
 pytestmark = pytest.mark.mpi
 
 
-def halo_state(tmp_path, ranks, scene, sets, steps=0, opts=(), hot=None):
+def halo_state(tmp_path, ranks, scene, sets, steps=0, opts=(), hot=None, migrate=False):
     out = tmp_path / f"halo_{len(list(tmp_path.iterdir()))}.npz"
     args = [SCRIPTS / "halo_check.py", scene, out, "--steps", steps]
     for s in sets:
@@ -27,10 +28,13 @@ def halo_state(tmp_path, ranks, scene, sets, steps=0, opts=(), hot=None):
         args += ["--opt", o]
     if hot is not None:
         args += ["--hot", hot[0], "--factor", hot[1]]
+    if migrate:
+        args += ["--migrate"]
     proc = mpirun(ranks, *args)
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = np.load(out)
-    return [{k: data[f"{k}_{r}"] for k in ("ids", "x", "R", "halo", "margin", "sent")}
+    return [{k: data[f"{k}_{r}"] for k in ("ids", "x", "R", "halo", "margin", "sent", "moved",
+                                           "kept")}
             for r in range(int(data["ranks"]))]
 
 
@@ -63,6 +67,18 @@ def needed(state, me, box=None):
 def test_every_needed_pair_finds_its_partner(tmp_path, scene, sets, ranks, box):
     state = halo_state(tmp_path, ranks, scene, sets, steps=6)
     for me in range(ranks):
+        missing = np.setdiff1d(needed(state, me, box), state[me]["halo"])
+        assert not len(missing), f"rank {me} lacks {missing[:10]}"
+
+
+def test_a_migration_that_moves_nothing_keeps_the_plans(tmp_path):
+    # the symmetric periodic blast: generators follow their elements by ~0, no element
+    # changes rank; the plans stay (their version), and still cover every pair
+    box = (-0.5, 0.5)
+    state = halo_state(tmp_path, 2, "sedov", ["n=24", "t_end=1.0"], steps=4, migrate=True)
+    assert sum(int(s["moved"]) for s in state) == 0
+    assert all(bool(s["kept"]) for s in state)
+    for me in range(2):
         missing = np.setdiff1d(needed(state, me, box), state[me]["halo"])
         assert not len(missing), f"rank {me} lacks {missing[:10]}"
 

@@ -4,10 +4,12 @@
             [--hot ID --factor F]
 
 ``--hot ID --factor F`` multiplies the horizon of element ID by F after the scene is
-built (a hot element with a large reach).  After N steps every rank refreshes its
-aliens once more; rank 0 saves, per rank, the own ids, coordinates and horizons and the
-ids of the aliens that came from other ranks (the halo; boundary ghosts excluded), the
-halo plans' margins and the bytes a refresh sends.
+built (a hot element with a large reach).  ``--migrate``: after the steps, one
+migration (generators following their elements, no load shift); saved are the
+elements it moved and whether the plan was kept (its version unchanged).  After N
+steps every rank refreshes its aliens once more; rank 0 saves, per rank, the own ids,
+coordinates and horizons and the ids of the aliens that came from other ranks (the
+halo; boundary ghosts excluded), the halo plans' margins and the bytes a refresh sends.
 """
 
 import argparse
@@ -32,6 +34,7 @@ def main():
     ap.add_argument("--opt", action="append", default=[])
     ap.add_argument("--hot", type=int, default=-1)
     ap.add_argument("--factor", type=float, default=1.0)
+    ap.add_argument("--migrate", action="store_true")
     args = ap.parse_args()
     comm = MPI.COMM_WORLD
     sim = scenes.create(args.scene, **parse_sets(args.set, scenes.defaults(args.scene)))
@@ -42,6 +45,10 @@ def main():
     decompose(sim, comm, **parse_sets(args.opt, PARALLEL_KEYS))
     for _ in range(args.steps):
         sim.step()
+    version, moved = sim.halo.version(name), 0
+    if args.migrate:
+        moved = sim.decomposition._migrate(sim, False)
+    kept = sim.halo.version(name) == version and name in sim.halo.plans
     sent0 = sim.decomposition.clock.sent
     sim.refresh_aliens(name)
     storage = sim.sets[name]
@@ -50,7 +57,7 @@ def main():
     halo = storage.with_aliens[storage.n_own : storage.n_own + plan.n_recv]
     mine = {"ids": own["id"].copy(), "x": coords_of(own), "R": horizon_of(own),
             "halo": np.sort(halo["id"]), "margin": plan.margin,
-            "sent": sim.decomposition.clock.sent - sent0}
+            "sent": sim.decomposition.clock.sent - sent0, "moved": moved, "kept": kept}
     everyone = comm.gather(mine, root=0)
     if comm.Get_rank() == 0:
         out = {}
