@@ -24,7 +24,8 @@ typedef enum {
     PP_EOS_IDEAL_GAS = 0,       /* (gamma) */
     PP_EOS_STIFFENED_GAS = 1,   /* (gamma, p_inf) */
     PP_EOS_TAIT = 2,            /* (rho0, c0, gamma) */
-    PP_EOS_LINEAR_ELASTIC = 3   /* (K, rho0) */
+    PP_EOS_LINEAR_ELASTIC = 3,  /* (K, rho0) */
+    PP_EOS_JWL = 4              /* (rho0, A, B, R1, R2, omega) */
 } pp_eos_kind;
 /* Strength models of the element update (fem.c): no plastic return, or von Mises
  * with linear hardening (yield stress, hardening modulus). */
@@ -47,6 +48,10 @@ typedef struct {
  *   Tait            p = rho0 c0^2 / gamma ((rho/rho0)^gamma - 1),
  *                   c^2 = c0^2 (rho/rho0)^(gamma - 1)   (Monaghan 1994)
  *   linear elastic  p = K ln(rho / rho0), c^2 = K / rho  (Hencky; Wilkins 1964)
+ *   JWL             V = rho0 / rho,
+ *                   p = A (1 - w/(R1 V)) e^(-R1 V) + B (1 - w/(R2 V)) e^(-R2 V) + w rho u,
+ *                   c^2 = dp/drho|_u + p w / rho (Lee, Hornig & Kury 1968;
+ *                   Dobratz & Crawford 1985, LLNL Explosives Handbook)
  * An unknown kind gives p = 0, c^2 = 0. */
 static inline double pp_eos_point(const pp_eos *e, double rho, double u, double *c2)
 {
@@ -71,6 +76,17 @@ static inline double pp_eos_point(const pp_eos *e, double rho, double u, double 
         p = a[0] * log(rho / a[1]);
         cc = a[0] / rho;
         break;
+    case PP_EOS_JWL: {
+        /* a = (rho0, A, B, R1, R2, omega); dp/dV|_u of each exponential term
+         * A e^(-R1 V) (w/(R1 V^2) + w/V - R1), and dV/drho = -V/rho */
+        double V = a[0] / rho, w = a[5];
+        double e1 = a[1] * exp(-a[3] * V), e2 = a[2] * exp(-a[4] * V);
+        double dpdV = e1 * (w / (a[3] * V * V) + w / V - a[3])
+                    + e2 * (w / (a[4] * V * V) + w / V - a[4]);
+        p = e1 * (1.0 - w / (a[3] * V)) + e2 * (1.0 - w / (a[4] * V)) + w * rho * u;
+        cc = -dpdV * V / rho + w * u + p * w / rho;
+        break;
+    }
     default:
         p = 0.0;
         cc = 0.0;

@@ -465,3 +465,146 @@ TILLOTSON_MATERIALS = {
     "copper": {"rho0": 8900.0, "a": 0.5, "b": 1.5, "A": 139.0e9, "B": 110.0e9, "E0": 32.5e6,
                "alpha": 5.0, "beta": 5.0, "Eiv": 1.35e6, "Ecv": 3.0e6},
 }
+
+
+class JWL(EOS):
+    r"""Jones--Wilkins--Lee EOS of detonation products (Lee, Hornig & Kury 1968, UCRL-50422;
+    Dobratz & Crawford 1985, *LLNL Explosives Handbook*, UCRL-52997):
+
+    .. math:: V = \rho_0/\rho, \qquad
+              p = A\Big(1 - \frac{\omega}{R_1 V}\Big)e^{-R_1 V}
+                + B\Big(1 - \frac{\omega}{R_2 V}\Big)e^{-R_2 V} + \omega\rho e,
+
+    :math:`e` the specific internal energy (J/kg; the handbook's energy per initial volume
+    is :math:`E = \rho_0 e`).  Sound speed :math:`c^2 = \partial p/\partial\rho|_e +
+    (p/\rho^2)\,\omega\rho`.  The principal isentrope through the Chapman--Jouguet state
+    is :math:`p_s(V) = A e^{-R_1 V} + B e^{-R_2 V} + C V^{-(1 + \omega)}`
+    (:meth:`isentrope`).
+
+    Parameters (SI) in :data:`JWL_MATERIALS`, Dobratz & Crawford (1985), their JWL table:
+    Comp B (grade A) :math:`\rho_0 = 1717`, A = 524.2 GPa, B = 7.678 GPa, :math:`R_1 =
+    4.2`, :math:`R_2 = 1.1`, :math:`\omega = 0.34`, :math:`E_0 = 8.5` GJ/m^3, D = 7980
+    m/s, :math:`p_{CJ}` = 29.5 GPa; Octol 78/22 :math:`\rho_0 = 1821`, A = 748.6 GPa,
+    B = 13.38 GPa, :math:`R_1 = 4.5`, :math:`R_2 = 1.2`, :math:`\omega = 0.38`,
+    :math:`E_0 = 9.6` GJ/m^3, D = 8480 m/s, :math:`p_{CJ}` = 34.2 GPa.
+
+    Parameters
+    ----------
+    rho0 : float
+        Density of the unreacted explosive (kg/m^3).
+    A, B : float
+        Pressure coefficients (Pa).
+    R1, R2 : float
+        Decay constants (-).
+    omega : float
+        Grüneisen coefficient of the products (-).
+    E0 : float, optional
+        Detonation energy per initial volume (J/m^3): the energy of the products at the
+        start of their Hugoniot (:meth:`cj_state`).
+    D : float, optional
+        Measured detonation speed (m/s), kept for a programmed burn.
+    """
+
+    positive_energy = True
+    c_kind = eos_kind("jwl")
+
+    def __init__(self, rho0, A, B, R1, R2, omega, E0=None, D=None):
+        if not (rho0 > 0 and A > 0 and B >= 0 and R1 > 0 and R2 > 0 and omega > 0):
+            raise InputError(f"JWL: need rho0, A, R1, R2, omega > 0 and B >= 0; got rho0="
+                             f"{rho0}, A={A}, B={B}, R1={R1}, R2={R2}, omega={omega}")
+        self.rho0, self.A, self.B = float(rho0), float(A), float(B)
+        self.R1, self.R2, self.omega = float(R1), float(R2), float(omega)
+        self.E0 = None if E0 is None else float(E0)
+        self.D = None if D is None else float(D)
+
+    def c_params(self):
+        return (self.rho0, self.A, self.B, self.R1, self.R2, self.omega)
+
+    @classmethod
+    def material(cls, name):
+        """``"comp_b"`` or ``"octol"``: see :data:`JWL_MATERIALS`."""
+        return _from_table(cls, JWL_MATERIALS, name)
+
+    def _terms(self, rho):
+        V = self.rho0 / np.asarray(rho, dtype=float)
+        e1, e2 = self.A * np.exp(-self.R1 * V), self.B * np.exp(-self.R2 * V)
+        return V, e1, e2
+
+    def _cold(self, V, e1, e2):
+        w = self.omega
+        return e1 * (1.0 - w / (self.R1 * V)) + e2 * (1.0 - w / (self.R2 * V))
+
+    def pressure(self, rho, e):
+        V, e1, e2 = self._terms(rho)
+        return self._cold(V, e1, e2) + self.omega * np.asarray(rho) * np.asarray(e)
+
+    def sound_speed(self, rho, e):
+        rho = np.asarray(rho, dtype=float)
+        V, e1, e2 = self._terms(rho)
+        w = self.omega
+        dpdV = (e1 * (w / (self.R1 * V * V) + w / V - self.R1)
+                + e2 * (w / (self.R2 * V * V) + w / V - self.R2))
+        p = self._cold(V, e1, e2) + w * rho * np.asarray(e)
+        c2 = -dpdV * V / rho + w * np.asarray(e) + p * w / rho
+        return np.sqrt(np.maximum(c2, 0.0))
+
+    def energy(self, rho, p):
+        V, e1, e2 = self._terms(rho)
+        return (np.asarray(p) - self._cold(V, e1, e2)) / (self.omega * np.asarray(rho))
+
+    def hugoniot(self, V):
+        r"""Pressure on the products' Hugoniot from the unreacted state (:math:`V = 1`,
+        energy :math:`E_0`): :math:`e = E_0/\rho_0 + \tfrac12 p (1 - V)/\rho_0`, linear
+        in p for the JWL form (Fickett & Davis 1979, sec. 2A)."""
+        if self.E0 is None:
+            raise InputError("JWL.hugoniot needs the detonation energy E0")
+        V = np.asarray(V, dtype=float)
+        rho = self.rho0 / V
+        cold = self._cold(V, *self._terms(rho)[1:])
+        c = self.omega / V
+        return (cold + c * self.E0) / (1.0 - 0.5 * c * (1.0 - V))
+
+    def cj_state(self):
+        r"""The Chapman--Jouguet state ``{"V", "p", "D", "u", "rho", "e"}``: the point of
+        the Hugoniot (:meth:`hugoniot`) where the Rayleigh line :math:`p = \rho_0 D^2
+        (1 - V)` is tangent to it, i.e. the smallest :math:`D^2 = p_H/(\rho_0 (1 - V))`
+        (golden-section search on :math:`0.3 < V < 0.99`); :math:`u = D (1 - V)`."""
+        f = lambda V: float(self.hugoniot(V)) / (1.0 - V)  # noqa: E731
+        a, b = 0.3, 0.99
+        g = 0.5 * (np.sqrt(5.0) - 1.0)
+        for _ in range(200):
+            c, d = b - g * (b - a), a + g * (b - a)
+            if f(c) < f(d):
+                b = d
+            else:
+                a = c
+        V = 0.5 * (a + b)
+        p = float(self.hugoniot(V))
+        D = np.sqrt(p / (self.rho0 * (1.0 - V)))
+        rho = self.rho0 / V
+        return {"V": V, "p": p, "D": float(D), "u": float(D * (1.0 - V)), "rho": rho,
+                "e": float(self.energy(rho, p))}
+
+    def isentrope(self, V, through=None):
+        r"""Pressure on the isentrope :math:`p_s = A e^{-R_1 V} + B e^{-R_2 V} + C
+        V^{-(1 + \omega)}` through the state ``through = (V, p)`` (default: the CJ state,
+        the principal isentrope; Lee, Hornig & Kury 1968, eq. 2)."""
+        V0, p0 = (self.cj_state()["V"], self.cj_state()["p"]) if through is None else through
+        C = (p0 - self.A * np.exp(-self.R1 * V0) - self.B * np.exp(-self.R2 * V0)) * V0 ** (
+            1.0 + self.omega)
+        V = np.asarray(V, dtype=float)
+        return self.A * np.exp(-self.R1 * V) + self.B * np.exp(-self.R2 * V) + C * V ** (
+            -(1.0 + self.omega))
+
+
+#: JWL parameters (SI): Dobratz & Crawford (1985), LLNL Explosives Handbook, the JWL table
+#: (converted from Mbar and cm/us): Comp B grade A and Octol 78/22, with E0 (J/m^3), the
+#: detonation speed D (m/s) and the CJ pressure p_CJ (Pa) they list.
+JWL_MATERIALS = {
+    "comp_b": {"rho0": 1717.0, "A": 524.2e9, "B": 7.678e9, "R1": 4.2, "R2": 1.1,
+               "omega": 0.34, "E0": 8.5e9, "D": 7980.0},
+    "octol": {"rho0": 1821.0, "A": 748.6e9, "B": 13.38e9, "R1": 4.5, "R2": 1.2,
+              "omega": 0.38, "E0": 9.6e9, "D": 8480.0},
+}
+#: the CJ pressures (Pa) the handbook lists beside the parameters
+JWL_CJ_PRESSURE = {"comp_b": 29.5e9, "octol": 34.2e9}

@@ -11,6 +11,7 @@ import pytest
 from pyphia_lite._ffi import ffi, lib
 from pyphia_lite.eos import (
     EOS,
+    JWL,
     IdealGas,
     MieGruneisen,
     StiffenedGas,
@@ -30,6 +31,7 @@ C_KINDS = [
     (Tait(1000.0, 1480.0, 7.0), (950.0, 1100.0), (0.0, 1.0)),
     (Tait(1.0, 1.0, 1.0), (0.8, 1.2), (0.0, 1.0)),
     (LinearElastic(70e9, 2700.0), (2600.0, 2800.0), (0.0, 1.0)),
+    (JWL.material("comp_b"), (200.0, 2500.0), (1.0e5, 9.0e6)),
 ]
 
 
@@ -54,8 +56,9 @@ def test_c_table_equals_the_numpy_twin(eos, rho_range, u_range):
 
 
 def test_kinds_are_distinct_and_named():
-    kinds = {eos_kind(n) for n in ("ideal_gas", "stiffened_gas", "tait", "linear_elastic")}
-    assert len(kinds) == 4 and eos_kind("none") not in kinds
+    kinds = {eos_kind(n) for n in ("ideal_gas", "stiffened_gas", "tait", "linear_elastic",
+                                   "jwl")}
+    assert len(kinds) == 5 and eos_kind("none") not in kinds
     assert IdealGas.c_kind == eos_kind("ideal_gas") == 0  # the codes SPH always used
     assert StiffenedGas.c_kind == 1 and Tait.c_kind == 2
     assert LinearElastic.c_kind == eos_kind("linear_elastic")
@@ -86,7 +89,8 @@ def test_c_eos_pads_and_refuses_too_many_parameters():
 def test_stiffened_gas_form():
     assert IdealGas(1.4).stiffened_gas() == (1.4, 0.0)
     assert StiffenedGas(4.4, 6e8).stiffened_gas() == (4.4, 6e8)
-    for eos in (Tait(), LinearElastic(1e9, 1000.0), MieGruneisen.material("aluminium")):
+    for eos in (Tait(), LinearElastic(1e9, 1000.0), MieGruneisen.material("aluminium"),
+                JWL.material("octol")):
         with pytest.raises(InputError, match=type(eos).__name__):
             eos.stiffened_gas()
     g, pinf = ffi.new("double *"), ffi.new("double *")
