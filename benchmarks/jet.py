@@ -1,0 +1,201 @@
+"""The jet scene's resolution study, its memory per particle and the 1e9-particle plan.
+
+1. ``jet`` (drive=velocity, beta = 45 deg, V0 = 2000 m/s, copper, 2 mm plates of 24 mm)
+   at 8, 16 and 32 particles across the plate (and a fluid liner, yield_stress=0, at 16):
+   the free jet's velocity, the slug velocity and the jet mass fraction (the jet mass
+   gained between t_end/2 and t_end over the steady inflow) against the steady collision
+   (pyphia_lite.exact.jet, docs/jet.md); one thread, wall and CPU per particle-step.
+2. Memory, each size in a fresh process (one thread, 10 steps): the record (Storage dtype)
+   size, the Verlet list's bytes (indices with their headroom, offsets, the reference
+   copy of coordinates, list radii, slack, ids) and neighbours per particle, aliens, and
+   the peak RSS per particle at two sizes (and its marginal slope between them).
+3. The 1e9 table (docs/jet.md): memory and time per step on P cores from 1-2, the halo
+   of a square (cubic) Voronoi region and the exchange cost per alien measured by
+   benchmarks/parallel.py (benchmarks/results/parallel.md), assumptions stated.
+
+Writes ``benchmarks/results/jet.md``.  Run: ``.venv/bin/python benchmarks/jet.py
+[--quick]`` (``--quick``: resolutions 6 and 8, memory at 8 and 16).
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results" / "jet.md"
+
+#: the SPH row of benchmarks/results/parallel.md (2 ranks, SPH sedov n=200): exchange
+#: ms/step, aliens/owned, owned particles per rank
+PARALLEL_SPH = {"exchange_ms": 5.8, "aliens_per_owned": 0.200, "owned": 200 * 200 // 2,
+                "bytes_sent_kB": 1290.0}
+
+MEMORY_PROBE = r"""
+import json, resource, sys
+from pyphia_lite import tasks
+tasks.set_threads(1)
+from pyphia_lite.scenes import create
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+sim = create("jet", resolution=int(sys.argv[1]))
+sim.run(max_steps=10)
+v = sim._verlet
+n = len(sim.particles.data)
+lst = sum(a.nbytes for a in (v._buffer, v.list.offsets, v._ref, v._L, v.slack, v._ids)
+          if a is not None)
+print(json.dumps({"n": n, "record": sim.particles.data.dtype.itemsize,
+                  "aliens": len(sim.particles.aliens), "list_bytes": lst,
+                  "nnz": len(v.list.indices), "base_kB": base,
+                  "peak_kB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                  "horizon_over_dx": float(sim.particles.data["horizon"]["value"].mean()
+                                           / sim.initial_spacing)}))
+"""
+
+
+def load():
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def study(res, yield_stress=400e6):
+    from pyphia_lite.scenes import create
+    from pyphia_lite.scenes.jet_scenes import jet_fraction, jet_measures
+
+    sim = create("jet", resolution=res, yield_stress=yield_stress)
+    th = sim.theory
+    w0, c0 = time.perf_counter(), time.process_time()
+    sim.run(0.5 * sim.t_end)
+    mj, t1 = jet_measures(sim)["jet_mass"], sim.time
+    sim.run(sim.t_end)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    m = jet_measures(sim)
+    n = len(sim.particles.data)
+    return {"res": res, "yield": yield_stress, "n": n, "steps": sim.step_count,
+            "wall": wall, "cpu": cpu, "us_pps": 1e6 * cpu / (n * sim.step_count),
+            "vj": m["jet_velocity"], "vj_th": th["jet_velocity"], "tip": m["tip_velocity"],
+            "vs": m["slug_velocity"], "vs_th": th["slug_velocity"],
+            "fj": jet_fraction(sim, mj, t1), "fj_th": th["jet_fraction"], "load": load()}
+
+
+def memory(res):
+    out = subprocess.run([sys.executable, "-c", MEMORY_PROBE, str(res)], check=True,
+                         capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def plan_rows(bytes_per_particle, us_pps, layers, t_alien_us, record3d, nb_ratio3d):
+    """(dim, P, particles per rank, aliens/owned, memory per rank [GB], compute, exchange,
+    step [s]) for N = 1e9."""
+    N = 1e9
+    rows = []
+    for dim, bpp, cost in ((2, bytes_per_particle, us_pps),
+                           (3, bytes_per_particle * record3d, us_pps * nb_ratio3d)):
+        for P in (256, 1024, 4096, 16384):
+            n = N / P
+            # a square (cube) region of n particles: 2 dim faces of n^((d-1)/d) particles,
+            # ``layers`` deep
+            aliens = 2 * dim * n ** ((dim - 1) / dim) * layers
+            comp = n * cost * 1e-6
+            exch = aliens * t_alien_us * 1e-6
+            rows.append((dim, P, n, aliens / n, (n + aliens) * bpp / 1e9, comp, exch,
+                         comp + exch))
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    from pyphia_lite import tasks
+    from pyphia_lite.eos import MieGruneisen
+    from pyphia_lite.methods.sph_parameters import particle_fields
+    from pyphia_lite.scenes.lagrange_sph_scenes import solid_particles
+    from pyphia_lite.strength import VonMises
+
+    tasks.set_threads(1)
+    start = load()
+    resolutions = (6, 8) if args.quick else (8, 16, 32)
+    runs = [study(r) for r in resolutions]
+    runs.append(study(resolutions[1], yield_stress=0.0))
+    sizes = (8, 16) if args.quick else (32, 64)
+    mem = [memory(r) for r in sizes]
+
+    # record of the same scene in 3D (the plan's 3D rows), and its neighbour count ratio
+    eos = MieGruneisen.material("copper")
+    strength = VonMises(44e9, 4e8)
+    _, sp = solid_particles(np.zeros((1, 3)), 1.0, density=8930.0, eos=eos, G=44e9, dim=3,
+                            alpha=0.5, strength=strength)
+    f3 = particle_fields(3, sp, eos, solid=True) + list(strength.fields)
+    from pyphia_lite.data.types import make_dtype
+
+    rec3 = make_dtype(f3).itemsize
+    m1, m2 = mem
+    marginal = (m2["peak_kB"] - m1["peak_kB"]) * 1024.0 / (m2["n"] - m1["n"])
+    layers = m2["horizon_over_dx"]
+    # 3D neighbours within the same radius in units of dx: (4/3) pi r^3 against pi r^2
+    nb3d = 4.0 / 3.0 * np.pi * layers**3
+    nb_ratio = nb3d / (np.pi * layers**2)
+    per = PARALLEL_SPH
+    t_alien = 1e3 * per["exchange_ms"] / (per["aliens_per_owned"] * per["owned"])
+    cost = runs[len(resolutions) - 1]["us_pps"]
+    rows = plan_rows(marginal, cost, layers, t_alien, rec3 / m2["record"] * 1.0, nb_ratio)
+
+    L = ["# The jet: resolution study, memory per particle, the 1e9 plan", "",
+         f"`python benchmarks/jet.py{' --quick' if args.quick else ''}`, one thread; load "
+         f"average (1/5/15 min) at the start {start}.  Theory: the steady symmetric "
+         "collision (Birkhoff et al. 1948; docs/jet.md).", "",
+         "## Resolution study (beta = 45 deg, V0 = 2000 m/s, copper 2 x 24 mm plates)", "",
+         "| across the plate | particles | liner | steps | jet velocity [m/s] (theory) | err |"
+         " tip [m/s] | slug velocity [m/s] (theory) | err | jet fraction (theory) | err |"
+         " CPU [s] | CPU/particle-step [us] | load |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        liner = "von Mises 400 MPa" if r["yield"] > 0 else "fluid"
+        L.append(
+            f"| {r['res']} | {r['n']} | {liner} | {r['steps']} | {r['vj']:.0f} "
+            f"({r['vj_th']:.0f}) | {r['vj'] / r['vj_th'] - 1:+.1%} | {r['tip']:.0f} | "
+            f"{r['vs']:.0f} ({r['vs_th']:.0f}) | {r['vs'] / r['vs_th'] - 1:+.1%} | "
+            f"{r['fj']:.4f} ({r['fj_th']:.4f}) | {r['fj'] / r['fj_th'] - 1:+.1%} | "
+            f"{r['cpu']:.1f} | {r['us_pps']:.2f} | {r['load']} |")
+    L += ["", "## Memory per particle (2D jet, one thread, after 10 steps)", "",
+          "| across | particles | record [B] | list [B/particle] | neighbours/particle | "
+          "aliens | peak RSS [MB] | RSS before the scene [MB] | RSS/particle [B] |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for m in mem:
+        L.append(f"| {sizes[mem.index(m)]} | {m['n']} | {m['record']} | "
+                 f"{m['list_bytes'] / m['n']:.0f} | {m['nnz'] / m['n']:.1f} | {m['aliens']} | "
+                 f"{m['peak_kB'] / 1024:.1f} | {m['base_kB'] / 1024:.1f} | "
+                 f"{(m['peak_kB'] - m['base_kB']) * 1024 / m['n']:.0f} |")
+    L += ["", f"Marginal peak RSS between the two sizes: **{marginal:.0f} B per particle** "
+          f"(record {m2['record']} B + list {m2['list_bytes'] / m2['n']:.0f} B; the rest is "
+          "the step's temporaries).  Serially the jet has no aliens (open domain, no walls);"
+          " under MPI every alien costs a record and its list row.  List radius "
+          f"2h(1 + skin) = {layers:.2f} dx.  3D record of the same model: {rec3} B.", "",
+          "## 1e9 particles: the plan (not a claim)", "",
+          "Assumptions: the per-particle CPU cost of the finest 2D run above "
+          f"({cost:.2f} us per particle-step, one core of this host), in 3D times the "
+          f"neighbour ratio {nb_ratio:.1f} (a sphere of radius {layers:.2f} dx against a "
+          f"disc); memory per particle the marginal RSS {marginal:.0f} B (3D: times the "
+          f"record ratio {rec3 / m2['record']:.2f}); each rank owns a square (cubic) Voronoi"
+          f" region and holds its 2d faces {layers:.2f} dx deep as aliens; the exchange "
+          f"costs {t_alien:.2f} us per alien (benchmarks/results/parallel.md: SPH sedov "
+          f"n=200 on 2 ranks, {per['exchange_ms']} ms per step for "
+          f"{per['aliens_per_owned'] * per['owned']:.0f} aliens, shared memory on one "
+          "host: a network adds latency this does not hold); perfect balance; no "
+          "overlap of exchange and compute; steps per run grow as N^(1/d).", "",
+          "| dim | P cores | particles/rank | aliens/owned | memory/rank [GB] | "
+          "total memory [TB] | compute [s/step] | exchange [s/step] | step [s] |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for dim, P, n, h, memr, comp, exch, step in rows:
+        L.append(f"| {dim} | {P} | {n:.3g} | {h:.4f} | {memr:.2f} | {memr * P / 1e3:.2f} | "
+                 f"{comp:.2f} | {exch:.3f} | {step:.2f} |")
+    L += ["", f"Load average at the end: {load()}.", ""]
+    RESULTS.write_text("\n".join(L))
+    print("\n".join(L))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,21 @@
+"""The ``jet`` scene under ``mpiexec -n 2`` (dynamic balancing, the default) equals the
+serial run after a fixed number of steps: every particle's fields within 1e-10 relative,
+the same ids, the totals to round-off (issue 18's "done when")."""
+
+import pytest
+from mpi_helpers import assert_same_state, assert_same_totals, run_steps, serial_state, totals_of
+
+pytestmark = pytest.mark.mpi
+
+STEPS = 30
+SMALL = {"resolution": 4, "length": 16e-3}
+
+
+def test_jet_on_two_ranks_equals_serial(tmp_path):
+    ref_sets, ref_totals = serial_state("jet", STEPS, **SMALL)
+    proc, res = run_steps(2, "jet", tmp_path / "j.npz", STEPS,
+                          [f"{k}={v}" for k, v in SMALL.items()], opts=["balance=1"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert_same_state(res["set_particles"], ref_sets["particles"])
+    assert set(res["rank_particles"].tolist()) == {0, 1}  # both ranks own particles
+    assert_same_totals(totals_of(res), ref_totals)
