@@ -14,7 +14,8 @@
    benchmarks/parallel.py (benchmarks/results/parallel.md), assumptions stated.
 
 Writes ``benchmarks/results/jet.md``.  Run: ``.venv/bin/python benchmarks/jet.py
-[--quick]`` (``--quick``: resolutions 6 and 8, memory at 8 and 16).
+[--quick]`` (``--quick``: resolutions 6 and 8, memory at 8 and 16; ``--memory-only``: the memory
+again, the study's rows from ``results/jet.json``).
 """
 
 import argparse
@@ -36,11 +37,14 @@ PARALLEL_SPH = {"exchange_ms": 5.8, "aliens_per_owned": 0.200, "owned": 200 * 20
                 "bytes_sent_kB": 1290.0}
 
 MEMORY_PROBE = r"""
-import json, resource, sys
+import json, os, resource, sys
 from pyphia_lite import tasks
 tasks.set_threads(1)
 from pyphia_lite.scenes import create
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+def rss_kB():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+base, base_now = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, rss_kB()
 sim = create("jet", resolution=int(sys.argv[1]))
 sim.run(max_steps=10)
 v = sim._verlet
@@ -49,7 +53,8 @@ lst = sum(a.nbytes for a in (v._buffer, v.list.offsets, v._ref, v._L, v.slack, v
           if a is not None)
 print(json.dumps({"n": n, "record": sim.particles.data.dtype.itemsize,
                   "aliens": len(sim.particles.aliens), "list_bytes": lst,
-                  "nnz": len(v.list.indices), "base_kB": base,
+                  "nnz": len(v.list.indices), "base_kB": base, "base_now_kB": base_now,
+                  "now_kB": rss_kB(),
                   "peak_kB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
                   "horizon_over_dx": float(sim.particles.data["horizon"]["value"].mean()
                                            / sim.initial_spacing)}))
@@ -108,6 +113,8 @@ def plan_rows(bytes_per_particle, us_pps, layers, t_alien_us, record3d, nb_ratio
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--memory-only", action="store_true",
+                    help="re-measure the memory; the study rows from results/jet.json")
     args = ap.parse_args()
     from pyphia_lite import tasks
     from pyphia_lite.eos import MieGruneisen
@@ -118,9 +125,14 @@ def main():
     tasks.set_threads(1)
     start = load()
     resolutions = (6, 8) if args.quick else (8, 16, 32)
-    runs = [study(r) for r in resolutions]
-    runs.append(study(resolutions[1], yield_stress=0.0))
-    sizes = (8, 16) if args.quick else (32, 64)
+    saved = RESULTS.with_suffix(".json")
+    if args.memory_only:
+        runs, start = json.loads(saved.read_text())
+    else:
+        runs = [study(r) for r in resolutions]
+        runs.append(study(resolutions[1], yield_stress=0.0))
+        saved.write_text(json.dumps([runs, start]))
+    sizes = (8, 16) if args.quick else (64, 128)
     mem = [memory(r) for r in sizes]
 
     # record of the same scene in 3D (the plan's 3D rows), and its neighbour count ratio
@@ -133,7 +145,10 @@ def main():
 
     rec3 = make_dtype(f3).itemsize
     m1, m2 = mem
+    # slopes between the sizes: of the peak RSS (what a step needs at its busiest: the
+    # plan's figure) and of the resident set after 10 steps (/proc/self/statm)
     marginal = (m2["peak_kB"] - m1["peak_kB"]) * 1024.0 / (m2["n"] - m1["n"])
+    resident = (m2["now_kB"] - m1["now_kB"]) * 1024.0 / (m2["n"] - m1["n"])
     layers = m2["horizon_over_dx"]
     # 3D neighbours within the same radius in units of dx: (4/3) pi r^3 against pi r^2
     nb3d = 4.0 / 3.0 * np.pi * layers**3
@@ -146,7 +161,9 @@ def main():
     L = ["# The jet: resolution study, memory per particle, the 1e9 plan", "",
          f"`python benchmarks/jet.py{' --quick' if args.quick else ''}`, one thread; load "
          f"average (1/5/15 min) at the start {start}.  Theory: the steady symmetric "
-         "collision (Birkhoff et al. 1948; docs/jet.md).", "",
+         "collision (Birkhoff et al. 1948; docs/jet.md)."
+         + (f"  The study's rows: the run read back from results/jet.json; the memory "
+            f"measured again, load {load()}." if args.memory_only else ""), "",
          "## Resolution study (beta = 45 deg, V0 = 2000 m/s, copper 2 x 24 mm plates)", "",
          "| across the plate | particles | liner | steps | jet velocity [m/s] (theory) | err |"
          " tip [m/s] | slug velocity [m/s] (theory) | err | jet fraction (theory) | err |"
@@ -162,23 +179,27 @@ def main():
             f"{r['cpu']:.1f} | {r['us_pps']:.2f} | {r['load']} |")
     L += ["", "## Memory per particle (2D jet, one thread, after 10 steps)", "",
           "| across | particles | record [B] | list [B/particle] | neighbours/particle | "
-          "aliens | peak RSS [MB] | RSS before the scene [MB] | RSS/particle [B] |",
-          "|---|---|---|---|---|---|---|---|---|"]
+          "aliens | peak RSS [MB] | RSS after 10 steps [MB] | RSS before the scene [MB] | "
+          "(RSS - before)/particle [B] |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
     for m in mem:
         L.append(f"| {sizes[mem.index(m)]} | {m['n']} | {m['record']} | "
                  f"{m['list_bytes'] / m['n']:.0f} | {m['nnz'] / m['n']:.1f} | {m['aliens']} | "
-                 f"{m['peak_kB'] / 1024:.1f} | {m['base_kB'] / 1024:.1f} | "
-                 f"{(m['peak_kB'] - m['base_kB']) * 1024 / m['n']:.0f} |")
-    L += ["", f"Marginal peak RSS between the two sizes: **{marginal:.0f} B per particle** "
-          f"(record {m2['record']} B + list {m2['list_bytes'] / m2['n']:.0f} B; the rest is "
-          "the step's temporaries).  Serially the jet has no aliens (open domain, no walls);"
+                 f"{m['peak_kB'] / 1024:.1f} | {m['now_kB'] / 1024:.1f} | "
+                 f"{m['base_now_kB'] / 1024:.1f} | "
+                 f"{(m['now_kB'] - m['base_now_kB']) * 1024 / m['n']:.0f} |")
+    L += ["", f"Slope between the two sizes: peak RSS **{marginal:.0f} B per particle**, "
+          f"resident set after the steps {resident:.0f} B per particle (record "
+          f"{m2['record']} B + list {m2['list_bytes'] / m2['n']:.0f} B allocated, of which "
+          "the 25 % headroom of the indices is not touched; the peak holds the step's "
+          "temporaries).  Serially the jet has no aliens (open domain, no walls);"
           " under MPI every alien costs a record and its list row.  List radius "
           f"2h(1 + skin) = {layers:.2f} dx.  3D record of the same model: {rec3} B.", "",
           "## 1e9 particles: the plan (not a claim)", "",
           "Assumptions: the per-particle CPU cost of the finest 2D run above "
           f"({cost:.2f} us per particle-step, one core of this host), in 3D times the "
           f"neighbour ratio {nb_ratio:.1f} (a sphere of radius {layers:.2f} dx against a "
-          f"disc); memory per particle the marginal RSS {marginal:.0f} B (3D: times the "
+          f"disc); memory per particle the peak-RSS slope {marginal:.0f} B (3D: times the "
           f"record ratio {rec3 / m2['record']:.2f}); each rank owns a square (cubic) Voronoi"
           f" region and holds its 2d faces {layers:.2f} dx deep as aliens; the exchange "
           f"costs {t_alien:.2f} us per alien (benchmarks/results/parallel.md: SPH sedov "

@@ -29,6 +29,7 @@ TINY = {
     "rings": dict(dx=0.3, t_end=2.0), "plate": dict(ny=3, t_end=1e-3),
     "taylor_bar/fem": dict(n=2, t_end=2e-6), "elastic_wave/fem": dict(nx=60, t_end=5e-6),
     "noh/fem": dict(n=10, t_end=0.1), "dustybox": dict(n=10, cloud=0.3, t_end=0.02),
+    "jet": dict(resolution=3, length=8e-3, t_end=1e-6),
 }
 ALL = [(name, method) for name in scenes.names() for method in scenes.entries(name)]
 IDS = [_costs.key(n, m) for n, m in ALL]

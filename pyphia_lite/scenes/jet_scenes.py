@@ -51,12 +51,15 @@ def jet_measures(sim):
     """The jet and slug of the present state (collective under MPI).
 
     Jet: particles moving along the axis faster than the collision point
-    (``v_x > V_c``; the plates themselves move at ``V0 sin(beta) < V_c``); slug:
-    slower particles more than two thicknesses behind the collision point.  Returns
-    ``jet_mass``, ``jet_velocity`` (mass-weighted mean ``v_x`` of the free jet, more than
-    two thicknesses ahead of the collision point, clear of its acceleration zone),
-    ``slug_velocity`` (the same of the slug), ``tip_x`` (the largest ``x`` of the
-    jet) and ``tip_velocity`` (``v_x`` of that particle), ``collision_x`` (``V_c t``).
+    (``v_x > V_c``; the plates themselves move at ``V0 sin(beta) < V_c``); slug: the
+    slower ones behind it.  The velocities are those of the material that went through
+    the collision in the second half of the run, the steady part: it left the point at
+    ``V_1`` in the point's frame, so it lies within ``V_1 t/2`` of it; two thicknesses
+    next to the point (where the flow turns) are left out.  Returns ``jet_mass`` (all
+    of the jet), ``jet_velocity`` and ``slug_velocity`` (mass-weighted mean ``v_x`` of
+    the steady jet, ``x_c + 2T < x < x_c + V_1 t/2``, and slug, ``x_c - V_1 t/2 < x <
+    x_c - 2T``), ``tip_x`` (the largest ``x`` of the jet), ``tip_velocity`` (``v_x`` of
+    that particle) and ``collision_x`` (``x_c = V_c t``).
     """
     th = sim.theory
     d = sim.particles.data
@@ -64,8 +67,9 @@ def jet_measures(sim):
     xc = th["collision_speed"] * sim.time
     T = sim.parameters["thickness"]
     jet = vx > th["collision_speed"]
-    free = jet & (x > xc + 2.0 * T)
-    slug = ~jet & (x < xc - 2.0 * T)
+    reach = 0.5 * th["flow_speed"] * sim.time
+    free = jet & (x > xc + 2.0 * T) & (x < xc + reach)
+    slug = ~jet & (x < xc - 2.0 * T) & (x > xc - reach)
     red = sim.reducer
     mj, ms = red.sum(float(m[jet].sum())), red.sum(float(m[slug].sum()))
     mf = red.sum(float(m[free].sum()))
