@@ -78,7 +78,7 @@ import numpy as np
 
 from pyphia_lite import tasks as _tasks
 from pyphia_lite.data import Storage
-from pyphia_lite.data.types import AXES, integer, make_dtype
+from pyphia_lite.data.types import AXES, columns, integer, make_dtype
 from pyphia_lite.errors import InputError
 from pyphia_lite.mesh.cells import CellMesh
 from pyphia_lite.mesh.gradients import cell_gradients
@@ -188,9 +188,8 @@ def _scalar(records, name):
     return np.asarray(v["value"] if v.dtype.names else v, dtype=float)
 
 
-def _vector(records, name):
-    v = records[name]
-    return np.stack([np.asarray(v[a], dtype=float) for a in v.dtype.names], axis=1)
+#: the components of a field as an (n, k) float array
+_vector = columns
 
 
 # ---- totals ----------------------------------------------------------------------------
@@ -389,7 +388,7 @@ def conservative_shares(particles, mesh, *, kernel="cubic", cell_eta=CELL_ETA,
     the scaling converges slowly and stops at ``tol`` or after ``max_iter`` steps
     (``info["consistency"]``: the largest relative deviation left).  The shares'
     first moment about an irregular cell's centroid is not controlled: there the
-    conversion is first order (README, "Coupling: conversions").  A particle with no
+    conversion is first order (docs/coupling.md, "Conversions").  A particle with no
     cell in reach is an InputError naming it.
     """
     p = np.ascontiguousarray(_records(particles))
