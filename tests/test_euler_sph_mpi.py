@@ -1,7 +1,8 @@
 """The live Euler/SPH interface under MPI: coupled_riemann (1D, the shock and the
-contact through the interface) equals the serial run within 1e-10 relative, the
-interface's books included, on 1 rank; on 2-4 ranks and in 2D it does not yet (strict
-xfails stating what was measured)."""
+contact through the interface, ghosts crossing into the particles and particles
+leaving them) equals the serial run within 1e-10 relative, the interface's books
+included, on 1-4 ranks (small: 200 cells, 80 steps); in 2D it does not yet (a strict
+xfail stating what was measured)."""
 
 import pytest
 from mpi_helpers import (
@@ -24,23 +25,7 @@ XFAIL_2D = pytest.mark.xfail(strict=True, reason="measured: 2D on 2 ranks, after
                              "tolerance for h (h_tol = 1e-6), not yet traced; 1D agrees to 1e-10")
 
 
-XFAIL_CROSSING = pytest.mark.xfail(strict=True, reason="measured: on 2 and 4 ranks (load=count) "
-                                   "the run leaves the serial one at the first ghost that "
-                                   "crosses into the particles (step 61: 5e-3 in the new "
-                                   "particle's density and the ghost-zone cells, 4.6e-2 by "
-                                   "step 80); not yet traced")
-
-
-XFAIL_PLAN = pytest.mark.xfail(strict=True, reason="measured after merging main's kept SPH "
-                               "halo plan (SPH._refresh_parallel): on 3 ranks an MPI error in "
-                               "the halo exchange -- the particles the interface adds and "
-                               "removes between two drifts are not in the kept plan (before "
-                               "the merge: equal to serial within 1e-10)")
-
-
-@pytest.mark.parametrize("ranks,case", [(1, "1d"), pytest.param(2, "1d", marks=XFAIL_CROSSING),
-                                        pytest.param(3, "1d", marks=XFAIL_PLAN),
-                                        pytest.param(4, "1d", marks=XFAIL_CROSSING),
+@pytest.mark.parametrize("ranks,case", [(1, "1d"), (2, "1d"), (3, "1d"), (4, "1d"),
                                         pytest.param(2, "2d", marks=XFAIL_2D)])
 def test_coupled_riemann_under_mpi_equals_serial(ranks, case, tmp_path):
     params, steps = CASES[case]

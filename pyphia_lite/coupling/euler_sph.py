@@ -67,8 +67,10 @@ MPI: the ghosts are the same on every rank -- each mesh value is that of the cel
 lowest id holding the point (the one a serial run takes), sent to every rank; the
 particles that become ghosts are gathered -- and a ghost that crosses joins the rank holding
 its row's first ordinary particle (its neighbourhood's; where a row has none, the rank
-whose cell holds it).  Not finished: on 2-4 ranks the runs do not yet equal the serial
-one (``tests/test_euler_sph_mpi.py`` states what was measured).
+whose cell holds it).  Every decision that adds or removes particles is a reduction, so
+``elements_changed`` is called on every rank alike: SPH's next refresh then agrees on a
+new halo plan.  In 1D a run on 1-4 ranks equals the serial one within 1e-10; in 2D it
+does not yet (``tests/test_euler_sph_mpi.py`` states what was measured).
 
 Errors (:class:`~pyphia_lite.errors.InputError`, never silent NaNs): a border zone
 narrower than the support ``2h`` of an ordinary particle next to it or a ghost zone

@@ -684,7 +684,8 @@ class Euler(Simulation):
         and ``energy`` and ``sound_speed`` follow from them by the mixture closure; any
         other cell field is the cell's value (piecewise constant).  Exact for linear
         fields away from the boundary (the limiters keep a linear slope).  Points are
-        located among the own cells (the one neighbour search, ``cross_list``); a point
+        located among the own cells (the one neighbour search, ``cross_list``; a point on
+        a face takes the cell of lowest id, in serial and MPI runs alike); a point
         in no own cell lies outside (under MPI: another rank's).  Collective under MPI
         (it refreshes the aliens).
         """
@@ -713,9 +714,14 @@ class Euler(Simulation):
                         manager=self.manager)
         i, j = nl.pairs()
         inside = (np.abs(nl.displacements) <= (half[j] * (1.0 + 1e-12))[:, None]).all(axis=1)
-        hit, first = np.unique(i[inside], return_index=True)
+        # a point on a face is held by both cells: the one of lowest id takes it (not the
+        # first row -- the rows of a rank's cells are in no fixed order under MPI)
+        ii, jj = i[inside], j[inside]
+        order = np.lexsort((own["id"][jj], ii))
+        ii, jj = ii[order], jj[order]
+        hit, first = np.unique(ii, return_index=True)
         cell = np.full(len(x), -1)
-        cell[hit] = j[inside][first]  # the lowest-numbered cell holding the point
+        cell[hit] = jj[first]
         found = cell >= 0
         c = np.where(found, cell, 0)
         Wx = W[c] + np.einsum("md,mdv->mv", x - centres[c], G[c])

@@ -712,6 +712,10 @@ class SPH(BoundaryGhosts, Simulation):
         ``rates=True`` the next :meth:`advance` first computes h, density, pressure and
         forces of the present records (:meth:`initialise`), as a fresh run would."""
         super().elements_changed(set_name, rates=rates)
+        # under MPI the next refresh agrees on the halo plan (a kept plan names the old
+        # records): every rank must call this alike -- a coupler that adds or removes
+        # particles between drifts decides so by a reduction (a migration resets the plans)
+        self._drifted = True
         self._ghost_map = None
         self._verlet.elements_changed()
         self._valid_at = None

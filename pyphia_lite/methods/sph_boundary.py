@@ -218,6 +218,9 @@ class BoundaryGhosts:
         agree, self._drifted = self._drifted, False
         self.halo.exchange_sets(self, ("particles",), agree=agree,
                                 maxima=(float(h.max()) if len(h) else 0.0, float(wrapped)))
+        # (a new plan that brought other aliens says so by elements_changed on the ranks
+        # concerned alone: this plan is agreed, the next refresh within the step need not)
+        self._drifted = False
         h_max, any_wrapped = (float(v) for v in self.halo.maxima)
         if agree:
             for b in self.boundaries:

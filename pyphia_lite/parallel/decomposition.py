@@ -468,7 +468,9 @@ class Decomposition:
         self.migrated = moved
         self.migrations += 1
         self._set_anchors()
-        sim.halo.reset()
+        sim.halo.reset()  # (and every member's of a coupled run: each keeps its own plans,
+        for member in getattr(sim, "members", {}).values():  # on every rank alike)
+            member.halo.reset()
         for name in sim.sets:
             sim.refresh_aliens(name)
         return moved

@@ -431,10 +431,14 @@ class _PlannedHalo:
         items = []
         for name, (plan, fresh) in zip(names, self.plans_of(sim, names, maxima, agree)):
             storage = sim.sets[name]
-            # a kept plan refreshes only what changes, into the records it filled before
-            # (still there unless the buffer was replaced)
-            fields = None if fresh or plan.buffer is not storage._buf else \
-                halo_fields(sim, name, storage.dtype)
+            # a kept plan refreshes only what changes, into the records it filled before:
+            # the sender and the receiver of a message must agree on that without a word,
+            # so only ``fresh`` (agreed) decides; a buffer that moved since kept them (a
+            # move copies the aliens), and records that are gone are an error
+            fields = None
+            if not fresh:
+                self._check_kept(name, storage, plan)
+                fields = halo_fields(sim, name, storage.dtype)
             items.append((storage, plan, fields))
         dec = self.dec
         t0 = time.perf_counter()
@@ -452,6 +456,18 @@ class _PlannedHalo:
             if fields is None:
                 self._note_aliens(sim, name, storage, first)
         return [plan.n_recv for _, plan, _ in items]
+
+    def _check_kept(self, name, storage, plan):
+        """A kept plan's refresh sends only the changing fields: the records it filled
+        last time must still be where it put them (the aliens are cleared before a
+        refresh, not overwritten, and a moved buffer copies them)."""
+        start = storage.n_own + storage.n_alien
+        held = storage.buffer["id"][start : start + plan.n_recv]
+        if not np.array_equal(held, self._received.get(name, held[:0])):
+            raise RuntimeError(f"set {name!r}: the aliens a kept halo plan refreshes in place "
+                               f"are no longer the records it received (rank "
+                               f"{self.dec.rank}): something wrote over the aliens between "
+                               "two refreshes; say so with sim.elements_changed on every rank")
 
     def _note_aliens(self, sim, name, storage, first):
         """After a full transfer (a new plan, or a replaced buffer): when the aliens from
