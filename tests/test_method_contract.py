@@ -106,6 +106,20 @@ def test_euler_sample_first_order_is_piecewise_constant_and_outside():
         sim.sample([[0.5]], "temperature")
 
 
+def test_euler_sample_on_a_face_takes_the_cell_of_lowest_id_whatever_the_row_order():
+    """A point on a face lies in both cells: the one of lowest id gives its value, also
+    when the rows are not in id order (a rank's cells under MPI), so that serial and
+    parallel runs sample alike."""
+    cells = cartesian_cells((10,), 0.0, 1.0)
+    cells.data["density"]["value"] = 1.0 + cells.data["coords"]["x"]
+    cells.data["pressure"]["value"] = 1.0
+    rows = cells.data.copy()
+    cells.data[:] = rows[::-1]  # the same cells (and ids), in reverse row order
+    sim = Euler(cells, materials=IdealGas(1.4), lower=0.0, upper=1.0, scheme="hll-o1")
+    s = sim.sample([[0.5], [0.3]], "density")
+    np.testing.assert_allclose(s["density"], [1.45, 1.25], rtol=1e-14)  # cells 4 and 2
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("dim", [2, 3])
 def test_lagrange_sample_is_exact_for_linear_node_fields(dim, backend):
