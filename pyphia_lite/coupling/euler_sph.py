@@ -69,8 +69,8 @@ particles that become ghosts are gathered -- and a ghost that crosses joins the 
 its row's first ordinary particle (its neighbourhood's; where a row has none, the rank
 whose cell holds it).  Every decision that adds or removes particles is a reduction, so
 ``elements_changed`` is called on every rank alike: SPH's next refresh then agrees on a
-new halo plan.  In 1D a run on 1-4 ranks equals the serial one within 1e-10; in 2D it
-does not yet (``tests/test_euler_sph_mpi.py`` states what was measured).
+new halo plan.  A run on 1-4 ranks equals the serial one within 1e-10
+(``tests/test_euler_sph_mpi.py``: 1D on 1-4 ranks, 2D on 2).
 
 Errors (:class:`~pyphia_lite.errors.InputError`, never silent NaNs): a border zone
 narrower than the support ``2h`` of an ordinary particle next to it or a ghost zone
@@ -270,8 +270,10 @@ class EulerSPH(Coupler):
         t, mass, x = self._gather([self._transverse(p), p["mass"]["value"], p["coords"]["x"]])
         t = t.reshape(len(x), -1)
         keys, row = np.unique(np.round(t / tol, 0), axis=0, return_inverse=True)
-        self.rows = keys * tol
         row = row.ravel()
+        # a row's transverse coordinates are its particles' (not the rounded keys: the
+        # ghosts stand in line with them), the least of them whatever the rank order
+        self.rows = np.array([t[row == r].min(axis=0) for r in range(len(keys))])
         self.row_mass = np.array([mass[row == r][0] for r in range(len(keys))])
         self.dperp = self._row_spacing(self.rows)
         # ghost particles: every row filled from its first particle to the border's edge
@@ -281,8 +283,8 @@ class EulerSPH(Coupler):
         self._fill(mesh, first_x=first)
 
     def _tol(self, p):
-        s = p["smoothing_length"]["value"]
-        return max(1e-12, 1e-6 * float(s.min())) if len(s) else 1e-12
+        s = p["smoothing_length"]["value"]  # (a rank without particles: no say in the min)
+        return max(1e-12, 1e-6 * float(s.min())) if len(s) else np.inf
 
     def _transverse(self, arr):
         if self.dim == 1:
