@@ -65,10 +65,11 @@ def float_fields(array):
     return out
 
 
-def assert_same_state(parallel, serial, rtol=1e-10, skip=()):
+def assert_same_state(parallel, serial, rtol=1e-10, skip=(), floor=1e-6):
     """Same ids, and every float field (but those in ``skip``) equal within ``rtol``
-    relative (to the element's value, with the field's largest magnitude times 1e-6 as
-    the floor near zero)."""
+    relative (to the element's value, with the field's largest magnitude times ``floor``
+    as the floor near zero; ``floor=1``: relative to the field's largest magnitude, for a
+    small perturbation whose sums cancel a uniform background)."""
     assert np.array_equal(parallel["id"], serial["id"]), "the sets of element ids differ"
     for label, ref in float_fields(serial):
         name, _, comp = label.partition(".")
@@ -76,7 +77,7 @@ def assert_same_state(parallel, serial, rtol=1e-10, skip=()):
             continue
         got = parallel[name][comp] if comp else parallel[name]
         scale = max(np.abs(ref).max(initial=0.0), 1e-300)
-        err = np.abs(got - ref) / np.maximum(np.abs(ref), 1e-6 * scale)
+        err = np.abs(got - ref) / np.maximum(np.abs(ref), floor * scale)
         assert err.max(initial=0.0) <= rtol, f"{label}: relative difference {err.max():.3g}"
 
 

@@ -1,7 +1,7 @@
 """The live Euler/SPH interface under MPI: coupled_riemann (1D, the shock and the
 contact through the interface, ghosts crossing into the particles and particles
 leaving them) equals the serial run within 1e-10 relative, the interface's books
-included, on 1-4 ranks (small: 200 cells, 80 steps), in 2D (4 rows) on 2 ranks, and the
+included, on 1-4 ranks (small: 200 cells, 80 steps), in 2D (4 rows, 80 steps) on 2 ranks, and the
 acoustic pulse reaching the particles on 3 ranks."""
 
 import pytest
@@ -17,8 +17,13 @@ pytestmark = pytest.mark.mpi
 
 CASES = {"1d": ("coupled_riemann", {"n": 200, "border": 0.1, "ghost": 0.1}, 80),
          "2d": ("coupled_riemann", {"n": 200, "dim": 2, "rows": 4, "border": 0.1,
-                                    "ghost": 0.1}, 30),
-         "pulse": ("acoustic_pulse", {"n": 100, "centre": 0.4, "width": 0.02}, 60)}
+                                    "ghost": 0.1}, 80),
+         "pulse": ("acoustic_pulse", {"n": 100, "centre": 0.4, "width": 0.02,
+                                      "amplitude": 0.05}, 60)}
+#: the pulse's velocity, rates and div v are a perturbation whose pair sums cancel the
+#: uniform background's: their round-off (3e-14 in v, 8e-12 in the acceleration, measured
+#: on 3 ranks) is relative to the field's magnitude, not to each particle's value
+FLOOR = {"pulse": 1.0}
 
 
 @pytest.mark.parametrize("ranks,case", [(1, "1d"), (2, "1d"), (3, "1d"), (4, "1d"),
@@ -32,11 +37,11 @@ def test_coupled_scenes_under_mpi_equal_serial(ranks, case, tmp_path):
                           extra=["--decompose", "--ids-change"])
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in ("cells", "particles"):
-        assert_same_state(res[f"set_{name}"], ref_sets[name])
+        assert_same_state(res[f"set_{name}"], ref_sets[name], floor=FLOOR.get(case, 1e-6))
     got = totals_of(res)
     assert_same_totals(got, ref_totals, abs_scale=1e-12)
     if scene == "coupled_riemann":
         assert got["interface.mass_to_particles"] > 0  # matter crossed
     else:  # the pulse reached the particles
         v = res["set_particles"]["velocity"]["x"]
-        assert abs(v).max() > 1e-5
+        assert abs(v).max() > 0.01
