@@ -88,7 +88,12 @@ def main(argv=None):
                     help="the Lagrange mesh <-> SPH section only (results/lagrange_sph.md)")
     ap.add_argument("--euler-sph", action="store_true",
                     help="the Euler/SPH interface study alone (results/euler_sph.md, .png)")
+    ap.add_argument("--toro3-windows", action="store_true",
+                    help="where Toro 3's coupled L1 excess lies (results/euler_sph_toro3.md)")
     args = ap.parse_args(argv)
+    if args.toro3_windows:
+        toro3_windows()
+        return 0
     if args.lagrange_sph:
         return lagrange_sph_section()
     if args.euler_sph:
@@ -549,6 +554,71 @@ def euler_sph_study():
     bx.set_title("acoustic pulse, t = 0.4")
     bx.legend()
     fig.savefig(out / "euler_sph.png", dpi=90, bbox_inches="tight")
+    print("\n".join(lines))
+
+
+def toro3_windows():
+    """Toro's test 3 (interface 0.6, N = 400, t = 0.012): L1(rho) of pure FVM, pure SPH
+    and the coupled run per window of x (rarefaction, behind the contact, the contact,
+    the shock, ahead), and the fronts (where rho crosses 3.5): whether the coupled run's
+    excess is the mesh's own smearing of the contact or the crossing.  Writes
+    results/euler_sph_toro3.md."""
+    from pyphia_lite import scenes
+    from pyphia_lite.scenes.coupled_scenes import _cell_averages
+
+    L, R, x0, t, xi = (1.0, 0.0, 1000.0), (1.0, 0.0, 0.01), 0.5, 0.012, 0.6
+    load0 = load()
+    s = scenes.create("riemann", method="sph", n=400, left=L, right=R, x0=x0, t_end=t)
+    s.run()
+    f = scenes.create("riemann", method="fvm", n=400, left=L, right=R, x0=x0, t_end=t)
+    f.run()
+    c = scenes.create("coupled_riemann", left=L, right=R, x0=x0, t_end=t, interface=xi)
+    c.run()
+    ex = c.exact_solution
+
+    def cells(d, keep):
+        x, h = d["coords"]["x"][keep], d["size"]["value"][keep]
+        avg = _cell_averages(ex, np.stack([x - h / 2, x + h / 2], 1), t)
+        return x, np.abs(d["density"]["value"][keep] - avg) * h, d["density"]["value"][keep]
+
+    def particles(p):
+        x, rho, m = p["coords"]["x"], p["density"]["value"], p["mass"]["value"]
+        return x, np.abs(rho - ex.sample(x, t)[0]) * m / rho, rho
+
+    fd, md = f.cells.data, c.members["mesh"].cells.data
+    runs = [("FVM", *cells(fd, np.ones(len(fd), bool))), ("SPH", *particles(s.particles.data))]
+    a, b = cells(md, md["coords"]["x"] < xi), particles(c.members["particles"].particles.data)
+    runs.append(("coupled", *(np.concatenate([u, v]) for u, v in zip(a, b))))
+    xx = np.linspace(xi, 1.0, 4001)
+    jumps = xx[np.flatnonzero(np.abs(np.diff(ex.sample(xx, t)[0])) > 0.5)]
+    windows = [(0.0, 0.6, "x < 0.6 (rarefaction)"), (0.6, 0.70, "0.60-0.70"),
+               (0.70, 0.76, "0.70-0.76 (contact)"), (0.76, 0.80, "0.76-0.80 (shock)"),
+               (0.80, 1.0, "x > 0.80 (ahead)"), (0.0, 1.0, "total")]
+    lines = ["# Toro 3 across the Euler/SPH interface: where the L1 excess lies", "",
+             f"`.venv/bin/python benchmarks/coupling.py --toro3-windows` (load {load0:.1f}); "
+             f"interface {xi}, N = 400, t = {t}; exact contact at {jumps[0]:.4f}, shock at "
+             f"{jumps[-1]:.4f}.", "", "| window | L1 FVM | L1 SPH | L1 coupled |",
+             "|---|---|---|---|"]
+    for lo, hi, label in windows:
+        lines.append(f"| {label} | " + " | ".join(f"{e[(x >= lo) & (x < hi)].sum():.3e}"
+                                                   for _, x, e, _ in runs) + " |")
+
+    def front(x, rho, lo, hi):
+        o = np.argsort(x)
+        x, rho = x[o], rho[o]
+        sel = (x > lo) & (x < hi)
+        x, rho = x[sel], rho[sel]
+        k = np.flatnonzero((rho[:-1] - 3.5) * (rho[1:] - 3.5) <= 0)
+        return float(x[k[-1]]) if len(k) else float("nan")
+
+    lines += ["", "| run | contact front | shock front | peak rho at the shock (exact 6.00) |",
+              "|---|---|---|---|"]
+    for name, x, _, rho in runs:
+        lines.append(f"| {name} | {front(x, rho, 0.6, 0.76):.4f} | "
+                     f"{front(x, rho, 0.74, 0.9):.4f} | "
+                     f"{rho[(x > 0.74) & (x < 0.8)].max():.3f} |")
+    out = Path(__file__).resolve().parent / "results" / "euler_sph_toro3.md"
+    out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

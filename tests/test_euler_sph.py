@@ -93,7 +93,11 @@ def test_toro_3_survives_the_crossing():
 
 
 @pytest.mark.xfail(strict=True, reason="measured L1 = 4.99e-2 = 1.65x the worse pure "
-                   "method (FVM 3.03e-2, SPH 2.55e-2) at N = 400")
+                   "method (FVM 3.03e-2, SPH 2.55e-2) at N = 400; not the mesh's smearing "
+                   "of the contact (0.70-0.76: coupled 2.62e-2, FVM 2.35e-2) but the shock "
+                   "after its crossing (0.76-0.80: 2.22e-2 against FVM 7.0e-3, SPH 4.4e-3; "
+                   "front 0.7849 against exact 0.7822, peak rho 6.46 against 6.00): "
+                   "benchmarks/coupling.py --toro3-windows")
 def test_toro_3_meets_the_accuracy_target():
     L, R = (1.0, 0.0, 1000.0), (1.0, 0.0, 0.01)
     s = scenes.create("riemann", method="sph", n=400, left=L, right=R, t_end=0.012)
