@@ -14,9 +14,16 @@ parameter_block("fvm_numerics", """
 scheme : str [-]
     Riemann solver and limiter as ``solver-limiter``: solver ``exact``, ``hllc``,
     ``hll``, ``rusanov`` or ``adaptive``; limiter ``o1`` (first order), ``minmod``,
-    ``mc`` or ``vanleer``.
+    ``mc``, ``vanleer`` or ``cmc`` (characteristic MC, superbee on contacts).
 cfl : float [-]
     Courant number of the unsplit scheme (refused above 1).
+""")
+
+parameter_block("fvm_update", """
+update : str [-]
+    The unsplit update: ``hancock`` (MUSCL-Hancock, CFL on the sum of the axes'
+    Courant numbers) or ``ctu`` (corner transport upwind, Colella 1990; 1D and 2D,
+    CFL on their maximum).
 """)
 
 parameter_block("shock_tube_states", """
