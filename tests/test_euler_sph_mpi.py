@@ -1,7 +1,8 @@
 """The live Euler/SPH interface under MPI: coupled_riemann (1D, the shock and the
-contact through the interface) equals the serial run within 1e-10 relative, the
-interface's books included, on 1 rank; on 2-4 ranks and in 2D it does not yet (strict
-xfails stating what was measured)."""
+contact through the interface, ghosts crossing into the particles and particles
+leaving them) equals the serial run within 1e-10 relative, the interface's books
+included, on 1-4 ranks (small: 200 cells, 80 steps), in 2D (4 rows, 80 steps) on 2 ranks, and the
+acoustic pulse reaching the particles on 3 ranks."""
 
 import pytest
 from mpi_helpers import (
@@ -14,44 +15,33 @@ from mpi_helpers import (
 
 pytestmark = pytest.mark.mpi
 
-CASES = {"1d": ({"n": 200, "border": 0.1, "ghost": 0.1}, 80),
-         "2d": ({"n": 200, "dim": 2, "rows": 4, "border": 0.1, "ghost": 0.1}, 30)}
+CASES = {"1d": ("coupled_riemann", {"n": 200, "border": 0.1, "ghost": 0.1}, 80),
+         "2d": ("coupled_riemann", {"n": 200, "dim": 2, "rows": 4, "border": 0.1,
+                                    "ghost": 0.1}, 80),
+         "pulse": ("acoustic_pulse", {"n": 100, "centre": 0.4, "width": 0.02,
+                                      "amplitude": 0.05}, 60)}
+#: the pulse's velocity, rates and div v are a perturbation whose pair sums cancel the
+#: uniform background's: their round-off (3e-14 in v, 8e-12 in the acceleration, measured
+#: on 3 ranks) is relative to the field's magnitude, not to each particle's value
+FLOOR = {"pulse": 1.0}
 
 
-XFAIL_2D = pytest.mark.xfail(strict=True, reason="measured: 2D on 2 ranks, after one step "
-                             "the first particle column next to the ghosts differs by up to "
-                             "2.4e-7 in h and density (energy 1e-11): the size of SPH's Newton "
-                             "tolerance for h (h_tol = 1e-6), not yet traced; 1D agrees to 1e-10")
-
-
-XFAIL_CROSSING = pytest.mark.xfail(strict=True, reason="measured: on 2 and 4 ranks (load=count) "
-                                   "the run leaves the serial one at the first ghost that "
-                                   "crosses into the particles (step 61: 5e-3 in the new "
-                                   "particle's density and the ghost-zone cells, 4.6e-2 by "
-                                   "step 80); not yet traced")
-
-
-XFAIL_PLAN = pytest.mark.xfail(strict=True, reason="measured after merging main's kept SPH "
-                               "halo plan (SPH._refresh_parallel): on 3 ranks an MPI error in "
-                               "the halo exchange -- the particles the interface adds and "
-                               "removes between two drifts are not in the kept plan (before "
-                               "the merge: equal to serial within 1e-10)")
-
-
-@pytest.mark.parametrize("ranks,case", [(1, "1d"), pytest.param(2, "1d", marks=XFAIL_CROSSING),
-                                        pytest.param(3, "1d", marks=XFAIL_PLAN),
-                                        pytest.param(4, "1d", marks=XFAIL_CROSSING),
-                                        pytest.param(2, "2d", marks=XFAIL_2D)])
-def test_coupled_riemann_under_mpi_equals_serial(ranks, case, tmp_path):
-    params, steps = CASES[case]
-    ref_sets, ref_totals = serial_state("coupled_riemann", steps, **params)
+@pytest.mark.parametrize("ranks,case", [(1, "1d"), (2, "1d"), (3, "1d"), (4, "1d"),
+                                        (2, "2d"), (3, "pulse")])
+def test_coupled_scenes_under_mpi_equal_serial(ranks, case, tmp_path):
+    scene, params, steps = CASES[case]
+    ref_sets, ref_totals = serial_state(scene, steps, **params)
     sets = [f"{k}={v}" for k, v in params.items()]
-    proc, res = run_steps(ranks, "coupled_riemann", tmp_path / "s.npz", steps, sets,
+    proc, res = run_steps(ranks, scene, tmp_path / "s.npz", steps, sets,
                           opts=["load=count"],  # (a decomposition that does not hang on timing)
                           extra=["--decompose", "--ids-change"])
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in ("cells", "particles"):
-        assert_same_state(res[f"set_{name}"], ref_sets[name])
+        assert_same_state(res[f"set_{name}"], ref_sets[name], floor=FLOOR.get(case, 1e-6))
     got = totals_of(res)
     assert_same_totals(got, ref_totals, abs_scale=1e-12)
-    assert got["interface.mass_to_particles"] > 0  # matter crossed
+    if scene == "coupled_riemann":
+        assert got["interface.mass_to_particles"] > 0  # matter crossed
+    else:  # the pulse reached the particles
+        v = res["set_particles"]["velocity"]["x"]
+        assert abs(v).max() > 0.01
