@@ -3,6 +3,7 @@ symmetry, conservation, and accuracy at Courant numbers whose sum exceeds one.""
 
 import numpy as np
 import pytest
+from fvm_stages import bind_stages, close, stage_equal
 
 from pyphia_lite import scenes
 from pyphia_lite.eos import IdealGas
@@ -17,11 +18,6 @@ CASES = {
     # (at cfl 0.8 on this coarse mesh a vanished material goes negative by 2e-11 in one cell)
     "2d_two_materials": ("shock_bubble", dict(ny=6, t_end=0.3, cfl=0.7)),
 }
-
-
-def _close(a, b, rtol=1e-12):
-    scale = max(np.abs(a).max(), np.abs(b).max(), 1e-300)
-    return np.abs(a - b).max() <= rtol * scale
 
 
 def _ctu(name, **kw):
@@ -42,29 +38,17 @@ def test_ctu_stages_c_equal_numpy(case, scheme):
     cells, st = sim.cells, sim.st
     dt = sim.next_dt()
     sim.refresh_aliens("cells")
-    sim._bind()
-    n_all, n_own = len(cells.with_aliens), cells.n_own
-    st.cells = cells.with_aliens
-    st.dt = sim._ctx.dt = dt
-    sim._lib.pp_fvm_predict(sim._ctx, 0, n_all)
-    wface, grad = st.wface.copy(), st.grad.copy()
-    fvm_numpy.predict(st, 0, n_all)
-    assert _close(wface, st.wface) and _close(grad, st.grad)
-    sim._lib.pp_fvm_flux_normal(sim._ctx, 0, st.n_int)
-    flux1 = st.flux1.copy()
-    fvm_numpy.flux_normal(st, 0, st.n_int)
-    assert _close(flux1[:, :-1], st.flux1[:, :-1]) and _close(flux1[:, -1], st.flux1[:, -1])
+    n_all, n_own = bind_stages(sim, dt)
+    wface, _ = stage_equal(sim, "predict", 0, n_all, "wface", "grad")
+    stage_equal(sim, "flux_normal", 0, st.n_int, "flux1")
     sim._lib.pp_fvm_transverse(sim._ctx, 0, n_all)
     corrected = st.wface.copy()
     st.wface[:] = wface
     fvm_numpy.transverse(st, 0, n_all)
-    assert _close(corrected, st.wface)
+    assert close(corrected, st.wface)
     if st.dim > 1 and scheme != "exact-o1":
-        assert not _close(corrected, wface, 1e-6)  # the correction did something
-    sim._lib.pp_fvm_flux(sim._ctx, 0, st.n_flux)
-    flux = st.flux.copy()
-    fvm_numpy.flux(st, 0, st.n_flux)
-    assert _close(flux[:, :-1], st.flux[:, :-1]) and _close(flux[:, -1], st.flux[:, -1])
+        assert not close(corrected, wface, 1e-6)  # the correction did something
+    stage_equal(sim, "flux", 0, st.n_flux, "flux")
     rate_c = sim._lib.pp_fvm_wave_rate(sim._ctx, 0, n_own)
     assert rate_c == pytest.approx(fvm_numpy.wave_rate(st, 0, n_own), rel=1e-14)
     # the CTU rate is the max over the axes, not the sum
@@ -83,7 +67,7 @@ def test_ctu_whole_scene_numpy_backend_equals_c(case):
         sim.run(max_steps=20)
         runs.append(sim.cells.data.copy())
     for field in ("density", "pressure"):
-        assert _close(runs[0][field]["value"], runs[1][field]["value"], 1e-10), field
+        assert close(runs[0][field]["value"], runs[1][field]["value"], 1e-10), field
 
 
 def test_ctu_quadrants_symmetric_and_half_the_steps():

@@ -3,6 +3,7 @@
 import h5py
 import numpy as np
 import pytest
+from fvm_stages import bind_stages, close, stage_equal
 
 from pyphia_lite import scenes
 from pyphia_lite.eos import IdealGas
@@ -30,16 +31,11 @@ def _mid_run(case, scheme, steps=6):
     return sim
 
 
-def _close(a, b, rtol=1e-12):
-    scale = max(np.abs(a).max(), np.abs(b).max(), 1e-300)
-    return np.abs(a - b).max() <= rtol * scale
-
-
 def _records_equal(a, b, rtol=1e-12):
     for name in a.dtype.names:
         if a.dtype[name].names:
             for m in a.dtype[name].names:
-                assert _close(a[name][m], b[name][m], rtol), (name, m)
+                assert close(a[name][m], b[name][m], rtol), (name, m)
         else:
             assert np.array_equal(a[name], b[name]), name
 
@@ -57,20 +53,9 @@ def test_stages_c_equal_numpy(case, scheme):
     sim.refresh_aliens("cells")
     sim.backend = "c"
     _records_equal(ghosts_c, cells.with_aliens, rtol=0)
-    sim._bind()
-    n_all, n_own = len(cells.with_aliens), cells.n_own
-    st.cells = cells.with_aliens
-    st.dt = sim._ctx.dt = dt
-    # predict
-    sim._lib.pp_fvm_predict(sim._ctx, 0, n_all)
-    wbar, grad = st.wbar.copy(), st.grad.copy()
-    fvm_numpy.predict(st, 0, n_all)
-    assert _close(wbar, st.wbar) and _close(grad, st.grad)
-    # flux
-    sim._lib.pp_fvm_flux(sim._ctx, 0, st.n_flux)
-    flux = st.flux.copy()
-    fvm_numpy.flux(st, 0, st.n_flux)
-    assert _close(flux[:, :-1], st.flux[:, :-1]) and _close(flux[:, -1], st.flux[:, -1])
+    n_all, n_own = bind_stages(sim, dt)
+    stage_equal(sim, "predict", 0, n_all, "wbar", "grad")
+    stage_equal(sim, "flux", 0, st.n_flux, "flux")
     # update (from the same start)
     start = cells.data.copy()
     bad_c = sim._lib.pp_fvm_update(sim._ctx, 0, n_own)
