@@ -480,7 +480,6 @@ def euler_sph_study():
 
     import matplotlib.pyplot as plt
 
-    from pyphia_lite import scenes
     from pyphia_lite.scenes.coupled_scenes import density_l1
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -493,11 +492,7 @@ def euler_sph_study():
     load0 = load()
     rows, profile = [], None
     for name, L, R, x0, t, xi in cases:
-        s = scenes.create("riemann", method="sph", n=400, left=L, right=R, x0=x0, t_end=t)
-        s.run()
-        f = scenes.create("riemann", method="fvm", n=400, left=L, right=R, x0=x0, t_end=t)
-        f.run()
-        c = scenes.create("coupled_riemann", left=L, right=R, x0=x0, t_end=t, interface=xi)
+        s, f, c = tube_runs(L, R, x0, t, xi)
         c.step()
         t0 = c.totals()
         c.run()
@@ -571,22 +566,32 @@ def euler_sph_study():
     print("\n".join(lines))
 
 
+def tube_runs(L, R, x0, t, xi, n=400):
+    """The pure SPH and pure FVM shock tubes (run to ``t``) and the coupled one with its
+    interface at ``xi`` (created, not run), at the same resolution ``n``."""
+    from pyphia_lite import scenes
+
+    pure = []
+    for method in ("sph", "fvm"):
+        sim = scenes.create("riemann", method=method, n=n, left=L, right=R, x0=x0, t_end=t)
+        sim.run()
+        pure.append(sim)
+    coupled = scenes.create("coupled_riemann", left=L, right=R, x0=x0, t_end=t,
+                            interface=xi)
+    return pure[0], pure[1], coupled
+
+
 def toro3_windows():
     """Toro's test 3 (interface 0.6, N = 400, t = 0.012): L1(rho) of pure FVM, pure SPH
     and the coupled run per window of x (rarefaction, behind the contact, the contact,
     the shock, ahead), and the fronts (where rho crosses 3.5): whether the coupled run's
     excess is the mesh's own smearing of the contact or the crossing.  Writes
     results/euler_sph_toro3.md."""
-    from pyphia_lite import scenes
     from pyphia_lite.scenes.coupled_scenes import _cell_averages
 
     L, R, x0, t, xi = (1.0, 0.0, 1000.0), (1.0, 0.0, 0.01), 0.5, 0.012, 0.6
     load0 = load()
-    s = scenes.create("riemann", method="sph", n=400, left=L, right=R, x0=x0, t_end=t)
-    s.run()
-    f = scenes.create("riemann", method="fvm", n=400, left=L, right=R, x0=x0, t_end=t)
-    f.run()
-    c = scenes.create("coupled_riemann", left=L, right=R, x0=x0, t_end=t, interface=xi)
+    s, f, c = tube_runs(L, R, x0, t, xi)
     c.run()
     ex = c.exact_solution
 
