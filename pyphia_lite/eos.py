@@ -589,7 +589,10 @@ class JWL(EOS):
         r"""Pressure on the isentrope :math:`p_s = A e^{-R_1 V} + B e^{-R_2 V} + C
         V^{-(1 + \omega)}` through the state ``through = (V, p)`` (default: the CJ state,
         the principal isentrope; Lee, Hornig & Kury 1968, eq. 2)."""
-        V0, p0 = (self.cj_state()["V"], self.cj_state()["p"]) if through is None else through
+        if through is None:
+            cj = self.cj_state()
+            through = cj["V"], cj["p"]
+        V0, p0 = through
         C = (p0 - self.A * np.exp(-self.R1 * V0) - self.B * np.exp(-self.R2 * V0)) * V0 ** (
             1.0 + self.omega)
         V = np.asarray(V, dtype=float)

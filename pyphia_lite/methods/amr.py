@@ -50,8 +50,6 @@ from pyphia_lite.methods.euler import GHOST_LAYERS, Euler, cartesian_cells, cell
 MAX_LEVELS = 5
 #: Löhner's noise filter
 LOHNER_EPS = 0.01
-#: the --set keys of an adapted run and their defaults
-AMR_DEFAULTS = {"levels": 0, "refine": 0.8, "coarsen": 0.2, "adapt_every": 4, "buffer": 2}
 _MARGIN = 8  # lattice slots kept beside the box for the ghost cells' keys
 
 
@@ -237,10 +235,6 @@ def lohner_indicator(values, cnt, vsum, eps=LOHNER_EPS):
     with np.errstate(invalid="ignore", divide="ignore"):
         e = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
     return e.max(axis=(1, 2)) if e.size else np.zeros(len(values))
-
-
-def _minmod(a, b):
-    return np.where(a * b > 0, np.sign(a) * np.minimum(np.abs(a), np.abs(b)), 0.0)
 
 
 def _symmetric_sum(terms, axis):
@@ -467,7 +461,7 @@ class AdaptiveEuler(Euler):
                 back = dsum[:, :, 0] / cnt[:, :, 0, None]
                 fore = dsum[:, :, 1] / cnt[:, :, 1, None]
             have = (cnt > 0).all(axis=2)[..., None]
-            G = np.where(have, _minmod(np.nan_to_num(back), np.nan_to_num(fore)), 0.0)
+            G = np.where(have, fvm_numpy.limit(1, np.nan_to_num(back), np.nan_to_num(fore)), 0.0)
         sgn = 2.0 * bits - 1.0  # (2^D, D)
         off = sgn[None, :, :] * (0.25 * h)[:, None, None]  # (m, 2^D, D)
         terms = G[:, None, :, :] * off[..., None]  # (m, 2^D, D, nv)

@@ -411,9 +411,9 @@ class Lagrange(Simulation):
         key = self._halo_key
         # the own ids change only by a migration, a restart or a reorder, which drop the
         # key (elements_changed, refresh_aliens); the counts guard against the rest
-        if key is None or len(key[0]) != len(own_n) or len(key[1]) != len(own_e):
+        if key is None or key[0] != len(own_n) or key[1] != len(own_e):
             elements, nodes = self.topology.required(own_n, own_e)
-            key = self._halo_key = (own_n.copy(), own_e.copy(),
+            key = self._halo_key = (len(own_n), len(own_e),
                                     {"nodes": np.setdiff1d(nodes, own_n),
                                      "elements": np.setdiff1d(elements, own_e)})
         return key[2][name]
