@@ -850,7 +850,8 @@ def cells_to_particles(cells, materials, *, mesh=None, per_cell=2, count=None, l
                        probes=probes, probe_scale=mesh.sizes if pattern is not None else None,
                        backend=backend, manager=manager)
     # 3. per-cell conservation, with lower order where a particle would be inadmissible
-    targets = _cell_targets(eoses, mass_k, represented, rho, mom, E, pres, alpha, arho, Vc)
+    targets = _cell_targets(eoses, mass_k, represented, rho, u_c, mom, E, pres, alpha, arho,
+                            Vc)
     trace_k = (~represented) & (mass_k > 0)
     params = params or SPHParameters()
     eos = eoses[0] if nmat == 1 else MaterialEOS(list(zip(names, eoses)))
@@ -965,7 +966,7 @@ class _Targets:
     """Per cell, what the particles of the represented materials must sum to: mass
     ``mass_k`` and internal energy ``U_rep`` per material (``U_k``: of every
     material, traces too), mass ``m_rep``, momentum ``P_rep`` and kinetic energy
-    ``K_rep`` of the represented part, the velocity ``u_c``."""
+    ``K_rep`` of the represented part (at the cell's velocity)."""
 
     mass_k: np.ndarray
     U_k: np.ndarray
@@ -973,15 +974,13 @@ class _Targets:
     m_rep: np.ndarray
     P_rep: np.ndarray
     K_rep: np.ndarray
-    u_c: np.ndarray
 
 
-def _cell_targets(eoses, mass_k, represented, rho, mom, E, pres, alpha, arho, Vc):
+def _cell_targets(eoses, mass_k, represented, rho, u_c, mom, E, pres, alpha, arho, Vc):
     """:class:`_Targets`; the cell's internal energy split isobarically among its
     materials: :math:`\\alpha_k\\rho_k e_k(\\rho_k, p)` where defined, the mixture's
     specific internal energy for traces without a volume of their own."""
     m_rep = np.where(represented, mass_k, 0.0).sum(axis=1)
-    u_c = mom / rho[:, None]
     U_cell = (E - 0.5 * (mom * mom).sum(axis=1) / rho) * Vc
     with np.errstate(invalid="ignore", divide="ignore"):
         rho_mat = np.where(alpha > 0, arho / np.where(alpha > 0, alpha, 1.0), 0.0)
@@ -1000,7 +999,7 @@ def _cell_targets(eoses, mass_k, represented, rho, mom, E, pres, alpha, arho, Vc
                       None], mass_k / m_cell[:, None])
     U_k = U_cell[:, None] * frac_u
     return _Targets(mass_k, U_k, np.where(represented, U_k, 0.0), m_rep,
-                    m_rep[:, None] * u_c, 0.5 * m_rep * (u_c * u_c).sum(axis=1), u_c)
+                    m_rep[:, None] * u_c, 0.5 * m_rep * (u_c * u_c).sum(axis=1))
 
 
 def _fused_eligible(eoses):

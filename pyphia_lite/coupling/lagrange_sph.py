@@ -76,7 +76,8 @@ whole band (each band element from its owner, positions and velocities from the 
 nodes, gathered from theirs) and the SPH particles within reach of them, both in id
 order, computes every pair, and keeps the forces on its own particles and on the nodes
 and elements it holds (the mesh moves its aliens too): the sums of the serial run
-(``tests/test_lagrange_sph_mpi.py``: ``bar_interface`` on 1-4 ranks within 1e-10).  The
+(``tests/test_lagrange_sph_mpi.py``: 15 steps of a short ``bar_interface`` on 1-4 ranks
+within 1e-10; round-off grows with the run: 4.5e-10 after 30 steps on 3 ranks).  The
 cost grows with the band, not with the run: fine for a contact surface.  Under MPI
 ``particles_inside`` counts the particles inside the rank's own elements; erosion is
 serial only.

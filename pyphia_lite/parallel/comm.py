@@ -59,7 +59,7 @@ def threads_per_rank(comm):
 
     How to combine them (docs/parallel.md, measured): on one node, few ranks with
     ``--threads T`` each (ranks x T <= C) -- on the 2-core machine 1 rank x 2 threads
-    beat 2 ranks x 1 thread for SPH and Euler (1.66x, 2.14x against 1.48x, 1.76x);
+    beat 2 ranks x 1 thread for SPH and Euler (1.79x, 2.14x against 1.68x, 1.72x);
     more ranks to go beyond a node or its memory (the halo's exchanges and waits are
     the price of a rank, the serial Python between kernels that of a thread).
     """

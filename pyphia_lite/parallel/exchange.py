@@ -64,7 +64,8 @@ import zlib
 
 import numpy as np
 
-from pyphia_lite.parallel.voronoi import halo_gaps, region_gap
+from pyphia_lite.data.datatypes import indexed_datatype
+from pyphia_lite.parallel.voronoi import halo_gaps
 
 #: the halo skin as a fraction of the set's mean horizon (see the module docstring):
 #: a plan then holds while elements move up to a tenth of a horizon, about as long as
@@ -170,8 +171,7 @@ def exchange_records(comm, storage, index, recv_counts, out):
     send_types, send_counts = [], []
     for r in range(P):
         if len(index[r]):
-            dt = record.Create_indexed_block(1, np.asarray(index[r], np.int32).tolist())
-            dt.Commit()
+            dt = indexed_datatype(record, index[r])
             send_types.append(dt)
             send_counts.append(1)
         else:
@@ -248,8 +248,8 @@ def _runs_datatype(dtype, fields):
 
     A struct type with one member per field (and per component) costs MPICH's pack a
     segment per member and record: on the SPH halo (12 of 19 fields, 1540 records)
-    0.40 ms per transfer against 0.05 ms as 3 runs of 8-byte words, and 0.04 ms for
-    whole records (benchmarks/results/parallel.md).  The bytes travel unconverted: a
+    0.40 ms per transfer against 0.06 ms as 3 runs of 8-byte words
+    (benchmarks/results/parallel_cpu.md).  The bytes travel unconverted: a
     homogeneous machine, as :func:`exchange_records`' whole records."""
     from pyphia_lite.data.datatypes import _mpi
 
@@ -309,9 +309,7 @@ class HaloPlan:
         key = (r, record_type.py2f())
         dt = self._types.get(key)
         if dt is None:
-            dt = record_type.Create_indexed_block(1, self.send[r].astype(np.int32).tolist())
-            dt.Commit()
-            self._types[key] = dt
+            dt = self._types[key] = indexed_datatype(record_type, self.send[r])
         return dt
 
     def free(self):
@@ -538,26 +536,6 @@ class Halo(_PlannedHalo):
         moved = float(np.sqrt(np.max(moved)))
         grown = float(np.max(horizon_of(own) - R0))
         return 2.0 * moved + max(grown, 0.0) <= plan.margin
-
-    def near_own(self, sim, name, points, reach):
-        """Which ``points`` lie within ``reach`` of a particle this rank owns in set
-        ``name`` -- as far as the region tells: within ``reach`` plus the own elements'
-        drift since the last migration of the region (a method keeps only the boundary
-        ghosts its own elements can reach)."""
-        dec = self.dec
-        points = np.asarray(points, dtype=np.float64).reshape(-1, len(dec.generators[0]))
-        if dec.size < 2 or not len(points):
-            return np.ones(len(points), dtype=bool)
-        w = dec.weights if dec.weighted else None
-        gap = region_gap(points, dec.generators, w)[:, dec.rank]
-        return gap < reach + dec.drift(name, sim.sets[name].data)
-
-    def targets(self, sim, name, reach=None):
-        """Per destination rank, the own elements of set ``name`` within their reach
-        (``reach``, default the horizons) of its region or of a periodic image of it."""
-        if reach is None:
-            reach = horizon_of(sim.sets[name].data)
-        return self._select(self._gaps(sim, name, reach), reach)
 
     def _gaps(self, sim, name, widest):
         """The region gaps of the own elements of set ``name`` and of their periodic
