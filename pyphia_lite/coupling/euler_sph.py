@@ -442,8 +442,11 @@ class EulerSPH(Coupler):
     def _content(self, coupled):
         """(mass, momentum (dim,), energy) of the mesh region's cells and of the ordinary
         particles, over the ranks."""
-        mesh, sph = self._members(coupled)
-        red = coupled.reducer
+        return self._mesh_content(coupled), self._particle_content(coupled)
+
+    def _mesh_content(self, coupled):
+        """(mass, momentum (dim,), energy) of the mesh region's cells, over the ranks."""
+        mesh, _ = self._members(coupled)
         d = mesh.sets[self.cells].data
         rows = self.zones(mesh)[1]
         V = d["size"]["value"][rows] ** self.dim
@@ -451,14 +454,18 @@ class EulerSPH(Coupler):
         mc = np.array([float((V * cons["rho"]).sum())]
                       + [float((V * cons[f"rho_u{a}"]).sum()) for a in AXES[:self.dim]]
                       + [float((V * cons["E"]).sum())])
+        return coupled.reducer.sum(mc)
+
+    def _particle_content(self, coupled):
+        """(mass, momentum (dim,), energy) of the ordinary particles, over the ranks."""
+        _, sph = self._members(coupled)
         p = sph.sets[self.particles].data
         m = p["mass"]["value"]
         v = columns(p, "velocity")
         mp = np.array([float(m.sum())] + [float((m * v[:, k]).sum()) for k in
                                           range(self.dim)]
                       + [float((m * (p["energy"]["value"] + 0.5 * (v ** 2).sum(axis=1))).sum())])
-        return np.array([red.sum(float(x)) for x in mc]), np.array([red.sum(float(x))
-                                                                     for x in mp])
+        return coupled.reducer.sum(mp)
 
     def _keys(self):
         return ["mass"] + [f"momentum_{a}" for a in AXES[:self.dim]] + ["energy"]
@@ -544,7 +551,7 @@ class EulerSPH(Coupler):
         ordinary particles that entered the mesh region go, and book the step."""
         mesh, sph = self._members(coupled)
         before = self._before
-        mesh_after, _ = self._content(coupled)
+        mesh_after = self._mesh_content(coupled)  # (settle leaves the cells as they are)
         g = self._ghosts
         g["x"] = g["x"] + dt * g["v"][:, 0]
         storage = sph.sets[self.particles]
@@ -580,11 +587,11 @@ class EulerSPH(Coupler):
             changed = True
         if changed:
             sph.elements_changed(self.particles, rates=True)
-        after_m, after_p = self._content(coupled)
-        for j, k in enumerate(keys):
-            self.book(f"{k}_mesh_outflow", (before[0][j] - mesh_after[j]) * self._share(coupled))
-        created = (after_m + after_p) - (before[0] + before[1])
+        after_p = self._particle_content(coupled)
         share = self._share(coupled)
+        for j, k in enumerate(keys):
+            self.book(f"{k}_mesh_outflow", (before[0][j] - mesh_after[j]) * share)
+        created = (mesh_after + after_p) - (before[0] + before[1])
         for j, k in enumerate(keys):
             self.book(f"{k}_created", float(created[j]) * share)
         # matter in transit: the mass the mesh gave and the particles have not taken yet
